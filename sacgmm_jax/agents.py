@@ -1,0 +1,98 @@
+"""The four skill models of the paper, as one decision step over a batched env.
+
+- `gmm`:    the fitted skill alone (no learning).
+- `sac`:    SAC outputs the end-effector velocity at every control step.
+- `resgmm`: SAC adds a residual velocity to the skill's at every control step.
+- `sacgmm`: every `window` control steps SAC outputs a change of the skill's mixture
+            (priors, means, covariances), which drives the next `window` steps.
+
+A *decision* is one SAC action and the env steps it drives (1, or `window` for sacgmm); it is
+what the replay buffer stores and what the interaction budget counts.
+"""
+from __future__ import annotations
+
+import dataclasses
+import jax
+import jax.numpy as jnp
+
+from envs.base import MjxEnv, State
+from sacgmm_jax import adapt, skill as skill_lib
+
+AGENTS = ("sacgmm", "resgmm", "sac", "gmm")
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+    """Static description of how an agent acts on an env."""
+
+    name: str
+    window: int                       # env steps per decision
+    action_dim: int                   # SAC action size (0 for gmm)
+    delta: adapt.DeltaConfig
+    residual_scale: float             # resgmm: residual = scale * max_speed * action
+
+    @property
+    def learns(self) -> bool:
+        return self.name != "gmm"
+
+
+def make_spec(name: str, window: int, delta: adapt.DeltaConfig, residual_scale: float,
+              n_components: int, dim: int = 3) -> AgentSpec:
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; valid agents: {list(AGENTS)}")
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    if name == "sacgmm":
+        return AgentSpec(name, window, adapt.action_dim(n_components, 2 * dim, delta), delta, residual_scale)
+    if name == "gmm":
+        return AgentSpec(name, window, 0, delta, residual_scale)
+    return AgentSpec(name, 1, dim, delta, residual_scale)
+
+
+def sac_obs(env: MjxEnv, state: State, with_image: bool) -> dict[str, jax.Array]:
+    """What SAC sees: the pose relative to the observed target, and the sensor image."""
+    obs = {"state": state.obs["pose"] - state.obs["target"]}
+    if with_image:
+        obs["image"] = env.sensor_image(state)
+    return obs
+
+
+def _select(done, a, b):
+    """a where done else b, leaf by leaf (done is a scalar: the tree is one env)."""
+    return jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
+
+
+def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, state: State,
+             action: jax.Array) -> tuple[State, dict[str, jax.Array]]:
+    """Run one decision of one env. action: (spec.action_dim,) in [-1, 1] (ignored by gmm).
+
+    Steps stop counting once the episode ends inside a window; the state is frozen there.
+    Returns the state after the decision and {reward (summed), steps, success}.
+    """
+    max_speed = env.config.max_speed
+    if spec.name == "sacgmm":
+        cond = skill_lib.condition(adapt.apply_delta(skill.gmm, action, spec.delta))
+    else:
+        cond = base_cond
+
+    def velocity(s: State) -> jax.Array:
+        if spec.name == "sac":
+            return max_speed * action
+        v = skill_lib.velocity(cond, skill, s.obs["pose"], s.obs["target"])
+        if spec.name == "resgmm":
+            v = v + spec.residual_scale * max_speed * action
+        return v
+
+    def body(carry, _):
+        s, reward, steps, success, done = carry
+        s2 = env.step(s, velocity(s))
+        live = ~done
+        reward = reward + jnp.where(live, s2.reward, 0.0)
+        steps = steps + live.astype(jnp.int32)
+        success = success | (live & (s2.metrics["success"] > 0.5))
+        return (_select(done, s, s2), reward, steps, success, done | s2.done), None
+
+    init = (state, jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool))
+    (state, reward, steps, success, _), _ = jax.lax.scan(body, init, None, length=spec.window)
+    return state, {"reward": reward, "steps": steps, "success": success}
+

@@ -1,0 +1,140 @@
+"""Typed, frozen configs with YAML files and dotted command-line overrides.
+
+A config is a frozen dataclass whose fields are scalars, tuples or nested config dataclasses.
+`apply_overrides(cfg, {"sac.actor_lr": "1e-4"})` returns a new config, coercing strings to the
+field's type; unknown keys raise a ValueError that lists the valid ones.
+"""
+from __future__ import annotations
+
+import dataclasses
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+def _is_config(x) -> bool:
+    return dataclasses.is_dataclass(x) and not isinstance(x, type)
+
+
+def _field_types(cls) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def flat_keys(cfg) -> list[str]:
+    """Every overridable dotted key of a config."""
+    out = []
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if _is_config(v):
+            out += [f"{f.name}.{k}" for k in flat_keys(v)]
+        else:
+            out.append(f.name)
+    return out
+
+
+def to_dict(cfg) -> dict[str, Any]:
+    """Nested plain dict (tuples as lists), for YAML/JSON."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = to_dict(v) if _is_config(v) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Union or (origin is not None and type(None) in args):  # Optional[T] / T | None
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(value, inner[0], key)
+    try:
+        if tp is bool:
+            if isinstance(value, str):
+                low = value.lower()
+                if low in ("true", "1", "yes", "on"):
+                    return True
+                if low in ("false", "0", "no", "off"):
+                    return False
+                raise ValueError
+            if isinstance(value, (bool, int)) and value in (0, 1):
+                return bool(value)
+            raise ValueError
+        if tp is int:
+            if isinstance(value, bool):
+                raise ValueError
+            if isinstance(value, str):
+                f = float(value)
+                if f != int(f):
+                    raise ValueError
+                return int(f)
+            if isinstance(value, float) and value != int(value):
+                raise ValueError
+            return int(value)
+        if tp is float:
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        if tp is str:
+            if not isinstance(value, str):
+                raise ValueError
+            return value
+        if origin is tuple:
+            if isinstance(value, str):
+                value = [v for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
+            elem = args[0] if args else str
+            return tuple(_coerce(v.strip() if isinstance(v, str) else v, elem, key) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"config key {key!r} expects {getattr(tp, '__name__', tp)}, got {value!r}") from None
+    return value
+
+
+def apply_overrides(cfg, overrides: dict[str, Any], _prefix: str = ""):
+    """New config with dotted-key overrides applied (values may be strings from a CLI)."""
+    if not overrides:
+        return cfg
+    valid = flat_keys(cfg)
+    unknown = sorted(k for k in overrides if k not in valid and not any(v.startswith(k + ".") for v in valid))
+    if unknown:
+        raise ValueError(f"unknown config key(s) {unknown}; valid keys: {valid}")
+    types = _field_types(type(cfg))
+    nested: dict[str, dict[str, Any]] = {}
+    direct: dict[str, Any] = {}
+    for key, value in overrides.items():
+        head, _, rest = key.partition(".")
+        sub = getattr(cfg, head)
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        elif _is_config(sub):
+            if not isinstance(value, dict):
+                raise ValueError(f"config key {_prefix + head!r} is a section; give a mapping, got {value!r}")
+            nested.setdefault(head, {}).update(_flatten_mapping(value))
+        else:
+            direct[head] = _coerce(value, types[head], _prefix + head)
+    for head, sub_over in nested.items():
+        direct[head] = apply_overrides(getattr(cfg, head), sub_over, _prefix + head + ".")
+    return dataclasses.replace(cfg, **direct)
+
+
+def _flatten_mapping(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten_mapping(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def load_yaml(cfg, path: str | Path):
+    """Apply a YAML file's (nested) mapping on top of `cfg`."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"config file {str(path)!r} must hold a mapping, got {type(data).__name__}")
+    return apply_overrides(cfg, _flatten_mapping(data))

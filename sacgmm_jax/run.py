@@ -1,0 +1,225 @@
+"""The host side of a training run: set-up, the chunk loop, evaluation, checkpoints, outputs.
+
+`run(cfg, out_dir)` writes into out_dir:
+  config.yaml      the full config of the run
+  metrics.jsonl    one record per chunk (kind "train") and per evaluation (kind "eval")
+  success.png      evaluation success rate against interactions
+  summary.json     final success rate with its 95% interval, and the base GMM's
+  checkpoints/     orbax checkpoints of the whole TrainState (for --resume)
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import yaml
+
+import envs
+from envs import demos as demo_lib
+from sacgmm_jax import checkpoint, config as config_lib, trainer
+from sacgmm_jax import skill as skill_lib
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN or inf; the run stopped and kept its last good checkpoint."""
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
+    """The env's scripted-expert demos, cached by env config, count and seed."""
+    env_desc = json.dumps(dataclasses.asdict(env.config), sort_keys=True, default=str)
+    tag = hashlib.sha256(f"{cfg.env}|{env_desc}|{cfg.skill.n_demos}|{cfg.skill.demo_seed}".encode()).hexdigest()[:16]
+    path = Path(cfg.cache_dir) / f"demos_{cfg.env}_{tag}.npz"
+    if path.exists():
+        return demo_lib.load_demos(path)
+    demos = demo_lib.collect_demos(env, jax.random.key(cfg.skill.demo_seed), cfg.skill.n_demos)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    demo_lib.save_demos(path, demos)
+    return demos
+
+
+def prepare(cfg: trainer.TrainConfig, demos: dict | None = None) -> trainer.Program:
+    """Env, demos, skill and the compiled program for `cfg`."""
+    env = envs.make(cfg.env, **cfg.env_overrides())
+    if demos is None:
+        demos = load_or_collect_demos(env, cfg)
+    skill = skill_lib.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
+    return trainer.build(cfg, env, skill)
+
+
+def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_action: bool = False) -> dict:
+    """Success rate and mean return over `episodes` (in batches of cfg.eval_episodes)."""
+    n_batches = math.ceil(episodes / program.cfg.eval_episodes)
+    succ, ret = [], []
+    for i in range(n_batches):
+        out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action=zero_action))
+        succ.append(out["success"])
+        ret.append(out["return"])
+    succ = np.concatenate(succ)[:episodes]
+    ret = np.concatenate(ret)[:episodes]
+    k = int(succ.sum())
+    lo, hi = wilson_interval(k, len(succ))
+    return {"success": k / len(succ), "successes": k, "trials": len(succ), "ci95": [lo, hi],
+            "return": float(ret.mean())}
+
+
+def _finite(metrics: dict) -> list[str]:
+    return [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+
+
+def _plot(records: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ev = [r for r in records if r["kind"] == "eval"]
+    if not ev:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot([r["decisions"] for r in ev], [r["success"] for r in ev], marker="o", label="agent")
+    base = [r for r in records if r["kind"] == "baseline"]
+    if base:
+        ax.axhline(base[0]["success"], color="gray", ls="--", label="base GMM")
+    ax.set_xlabel("interactions (decisions)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
+        program: trainer.Program | None = None, stop_after_chunks: int | None = None) -> dict:
+    """Train (or, for agent gmm, only evaluate) and write the outputs; returns the summary.
+
+    stop_after_chunks ends the loop early without a final evaluation (to test --resume).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / "config.yaml"
+    if resume and cfg_path.exists():
+        saved = yaml.safe_load(cfg_path.read_text())
+        if saved != config_lib.to_dict(cfg):
+            raise ValueError(f"--resume: the config differs from the run's saved {cfg_path}; "
+                             "resume with the same flags (or a new --out)")
+    cfg_path.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
+    t_start = time.perf_counter()
+    program = program or prepare(cfg)
+    key = jax.random.key(cfg.seed)
+    k_init, k_demo, k_eval, k_base, k_final = jax.random.split(key, 5)
+
+    metrics_path = out / "metrics.jsonl"
+    mngr = checkpoint.manager(out / "checkpoints")
+    ts = program.init(k_init)
+    records: list[dict] = []
+    restored = checkpoint.restore_latest(mngr, ts) if resume else None
+    if restored is not None:
+        step, ts = restored
+        if metrics_path.exists():
+            records = [r for r in map(json.loads, metrics_path.read_text().splitlines())
+                       if r["decisions"] <= step]
+    else:
+        if program.add_demos is not None:
+            ts = program.add_demos(ts, k_demo)
+        base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, zero_action=True)
+        records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
+    metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
+
+    def log(record: dict) -> None:
+        records.append(record)
+        with metrics_path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.interactions, initial=int(ts.decisions), unit="dec", dynamic_ncols=True,
+                   desc=f"{cfg.agent}/{cfg.env}")
+    chunks = 0
+    last_eval = next((r["success"] for r in reversed(records) if r["kind"] in ("eval", "baseline")), 0.0)
+    while program.spec.learns and int(ts.decisions) < cfg.interactions:
+        before, ts_env_steps_before = int(ts.decisions), int(ts.env_steps)
+        chunk_fn = program.collect_chunk if before < cfg.warmup else program.train_chunk
+        t_chunk = time.perf_counter()
+        new_ts, metrics = chunk_fn(ts)
+        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+        chunk_s = time.perf_counter() - t_chunk
+        bad = _finite(metrics)
+        if bad:
+            raise TrainingDiverged(
+                f"{', '.join(bad)} became NaN/inf in the chunk after decision {before} "
+                f"(env step {int(ts.env_steps)}); stopped, the last good checkpoint is kept in {out / 'checkpoints'}"
+            )
+        ts = new_ts
+        now = int(ts.decisions)
+        log({"kind": "train", "decisions": now, "env_steps": int(ts.env_steps), "episodes": int(ts.episodes),
+             "train_success": int(ts.successes) / max(int(ts.episodes), 1), "chunk_s": chunk_s,
+             "env_steps_per_s": (int(ts.env_steps) - int(ts_env_steps_before)) / chunk_s, **metrics})
+        if now // cfg.eval_every > before // cfg.eval_every or now >= cfg.interactions:
+            ev = _evaluate(program, ts.agent, jax.random.fold_in(k_eval, now), cfg.eval_episodes)
+            log({"kind": "eval", "decisions": now, "env_steps": int(ts.env_steps), **ev})
+            last_eval = ev["success"]
+        if now // cfg.checkpoint_every > before // cfg.checkpoint_every or now >= cfg.interactions:
+            checkpoint.save(mngr, now, ts)
+        if bar is not None:
+            bar.update(now - before)
+            bar.set_postfix(success=f"{last_eval:.2f}", train_succ=f"{records[-1].get('train_success', 0):.2f}",
+                            sps=f"{records[-1].get('env_steps_per_s', 0):.0f}")
+        chunks += 1
+        if stop_after_chunks is not None and chunks >= stop_after_chunks:
+            break
+    if bar is not None:
+        bar.close()
+    if stop_after_chunks is not None and int(ts.decisions) < cfg.interactions:
+        return {"stopped_early": True, "decisions": int(ts.decisions)}
+
+    final = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes,
+                      zero_action=not program.spec.learns)
+    base = next(r for r in records if r["kind"] == "baseline")
+    summary = {
+        "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
+        "interactions": int(ts.decisions), "env_steps": int(ts.env_steps),
+        "final": final, "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
+        "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    log({"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
+    _plot(records, out / "success.png", f"{cfg.agent} on {cfg.env} (noise {cfg.noise} m)")
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    f, b = summary["final"], summary["base_gmm"]
+    rows = [
+        ("model", "success", "95% CI", "trials"),
+        ("base GMM", f"{b['success']:.0%}", f"[{b['ci95'][0]:.0%}, {b['ci95'][1]:.0%}]", str(b["trials"])),
+        (summary["agent"], f"{f['success']:.0%}", f"[{f['ci95'][0]:.0%}, {f['ci95'][1]:.0%}]", str(f["trials"])),
+    ]
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append(f"{summary['env']}, noise {summary['noise']} m, sensor {'on' if summary['sensor'] else 'off'}; "
+                 f"{summary['interactions']} interactions, {summary['env_steps']} env steps, "
+                 f"{summary['wall_s']:.0f} s on {summary['device']}")
+    return "\n".join(lines)

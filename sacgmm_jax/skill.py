@@ -1,0 +1,118 @@
+"""The skill SAC-GMM refines: a SEDS-fitted GMM over (x, xdot), x relative to the goal.
+
+x = pose - (target + goal_offset), where `goal_offset` is the demos' mean final pose relative to
+their target (the peg's inserted depth, the lever's end stop, ...), so the attractor sits at the
+origin as SEDS needs. At control time the velocity is GMR of xdot on x under the (adapted)
+mixture, evaluated at the pose relative to the *observed* target.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from sacgmm_jax import gmm as gmm_lib
+from sacgmm_jax import gmr, seds
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillConfig:
+    n_components: int = 3
+    objective: str = "mse"       # SEDS objective: "mse" | "likelihood"
+    eps: float = 0.05            # contraction margin (1/s): eig(sym(A_k)) <= -eps
+    max_iter: int = 300
+    subsample: int = 2           # keep every n-th demo point
+    n_demos: int = 20
+    demo_seed: int = 0
+
+
+@struct.dataclass
+class Skill:
+    """gmm: joint mixture over (x (3), xdot (3)); goal_offset: (3,) goal relative to the target."""
+
+    gmm: gmm_lib.Gmm
+    goal_offset: jax.Array
+
+    @property
+    def dim(self) -> int:
+        return self.goal_offset.shape[-1]
+
+
+def check_demos(demos: dict, dim: int = 3) -> None:
+    """ValueError naming what is wrong with an env-demos dict (pose, velocity, length, target)."""
+    for k in ("pose", "velocity", "length", "target"):
+        if k not in demos:
+            raise ValueError(f"demos lack key {k!r}; need pose, velocity, length, target")
+    pose, vel, length, target = (np.asarray(demos[k]) for k in ("pose", "velocity", "length", "target"))
+    if pose.ndim != 3 or pose.shape[-1] != dim:
+        raise ValueError(f"demo poses must have shape (n, T, {dim}), got {pose.shape}")
+    if vel.shape != pose.shape:
+        raise ValueError(f"demo velocities must match poses {pose.shape}, got {vel.shape}")
+    if target.shape != (pose.shape[0], dim):
+        raise ValueError(f"demo targets must have shape ({pose.shape[0]}, {dim}), got {target.shape}")
+    if length.shape != (pose.shape[0],) or np.any(length < 2) or np.any(length > pose.shape[1]):
+        raise ValueError(f"demo lengths must be (n,) in [2, T={pose.shape[1]}], got {length}")
+    if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(target))):
+        raise ValueError("demos contain NaN or inf")
+
+
+def fit_skill(key: jax.Array, demos: dict, cfg: SkillConfig) -> tuple[Skill, seds.SedsInfo]:
+    """Fit the skill to env demos (as from `envs.demos.collect_demos`)."""
+    check_demos(demos)
+    pose = np.asarray(demos["pose"], np.float64)
+    vel = np.asarray(demos["velocity"], np.float64)
+    length = np.asarray(demos["length"])
+    target = np.asarray(demos["target"], np.float64)
+    final = pose[np.arange(len(pose)), length - 1]
+    goal_offset = np.mean(final - target, axis=0)
+    x = pose - (target + goal_offset)[:, None, :]
+    t = np.arange(pose.shape[1])
+    mask = (t[None, :] < length[:, None]) & (t[None, :] % cfg.subsample == 0)
+    model, info = seds.fit_seds(
+        key, x[mask], vel[mask], cfg.n_components, objective=cfg.objective, eps=cfg.eps,
+        max_iter=cfg.max_iter,
+    )
+    return Skill(gmm=seds.to_gmm(model), goal_offset=jnp.asarray(goal_offset, jnp.float32)), info
+
+
+def velocity(cond: gmr.Conditional, skill: Skill, pose: jax.Array, target: jax.Array) -> jax.Array:
+    """GMR velocity (3,) at `pose` (3,) for an observed `target` (3,); cond from `condition`."""
+    return gmr.predict(cond, pose - target - skill.goal_offset)
+
+
+def condition(gmm: gmm_lib.Gmm) -> gmr.Conditional:
+    """xdot | x conditioning of a joint (x, xdot) mixture, computed once per adaptation."""
+    d = gmm.means.shape[-1] // 2
+    return gmr.condition(gmm, tuple(range(d)), tuple(range(d, 2 * d)))
+
+
+def _digest(demos: dict, cfg: SkillConfig) -> str:
+    h = hashlib.sha256(json.dumps(dataclasses.asdict(cfg), sort_keys=True).encode())
+    for k in ("pose", "velocity", "length", "target"):
+        a = np.ascontiguousarray(demos[k])
+        h.update(k.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def fit_skill_cached(key: jax.Array, demos: dict, cfg: SkillConfig, cache_dir: str | Path | None) -> Skill:
+    """`fit_skill`, cached on disk by a hash of the demos and the config."""
+    if cache_dir is None:
+        return fit_skill(key, demos, cfg)[0]
+    path = Path(cache_dir) / f"skill_{_digest(demos, cfg)}.npz"
+    if path.exists():
+        with np.load(path) as f:
+            return Skill(
+                gmm=gmm_lib.Gmm(jnp.asarray(f["log_priors"]), jnp.asarray(f["means"]), jnp.asarray(f["chol"])),
+                goal_offset=jnp.asarray(f["goal_offset"]),
+            )
+    skill, _ = fit_skill(key, demos, cfg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, log_priors=np.asarray(skill.gmm.log_priors), means=np.asarray(skill.gmm.means),
+             chol=np.asarray(skill.gmm.chol), goal_offset=np.asarray(skill.goal_offset))
+    return skill

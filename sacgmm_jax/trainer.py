@@ -1,0 +1,247 @@
+"""The compiled SAC-GMM training program: acting, env rollouts, replay and SAC updates.
+
+One *iteration* is one decision of every env (SAC acts; for sacgmm the adapted GMM's GMR
+velocity drives a `window`-step `lax.scan` of `env.step`), the transitions go into the replay
+buffer, done envs reset, and `updates_per_iteration` gradient steps follow. A *chunk* is a
+`lax.scan` of iterations, compiled once; the host loop (`train.py`) only moves chunks, for
+logging, evaluation and checkpoints. Everything is a pure function of a `TrainState`, so a
+run is reproducible from its seed and a chunk can be vmapped over seeds.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs.base import MjxEnv, State
+from sacgmm_jax import adapt, agents, replay, sac
+from sacgmm_jax import skill as skill_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything a run needs. `interactions` counts decisions (transitions stored): env steps
+    for sac / resgmm, `window`-step windows for sacgmm."""
+
+    env: str = "lever"
+    agent: str = "sacgmm"
+    seed: int = 0
+    num_envs: int = 64
+    interactions: int = 4096
+    window: int = 32
+    updates_per_iteration: int = 16
+    warmup: int = 256              # decisions collected before the first update
+    buffer_capacity: int = 100_000
+    chunk_iterations: int = 4      # iterations per compiled chunk
+    eval_every: int = 512          # decisions between evaluations
+    eval_episodes: int = 10
+    final_eval_episodes: int = 100
+    checkpoint_every: int = 2048   # decisions between checkpoints
+    residual_scale: float = 0.3    # resgmm: residual = scale * max_speed * action
+    demo_episodes: int = 20        # sac: expert episodes put into the buffer first
+    noise: float = 0.01            # observed-target noise std (m)
+    sensor: bool = True
+    reward: str = "sparse"
+    episode_steps: int = 300
+    sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256)
+    delta: adapt.DeltaConfig = adapt.DeltaConfig()
+    skill: skill_lib.SkillConfig = skill_lib.SkillConfig()
+    cache_dir: str = "runs/cache"
+
+    def __post_init__(self):
+        if self.agent not in agents.AGENTS:
+            raise ValueError(f"unknown agent {self.agent!r}; valid agents: {list(agents.AGENTS)}")
+        for name in ("num_envs", "interactions", "window", "updates_per_iteration", "buffer_capacity",
+                     "chunk_iterations", "eval_every", "eval_episodes", "final_eval_episodes",
+                     "checkpoint_every", "episode_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.warmup < 0 or self.demo_episodes < 0:
+            raise ValueError(f"warmup and demo_episodes must be >= 0, got {self.warmup}, {self.demo_episodes}")
+        if self.noise < 0:
+            raise ValueError(f"noise must be >= 0, got {self.noise}")
+        if self.buffer_capacity < self.num_envs:
+            raise ValueError(f"buffer_capacity ({self.buffer_capacity}) must hold one iteration ({self.num_envs})")
+
+    @property
+    def decisions_per_chunk(self) -> int:
+        return self.num_envs * self.chunk_iterations
+
+    def env_overrides(self) -> dict:
+        return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
+                "episode_steps": self.episode_steps}
+
+
+@struct.dataclass
+class TrainState:
+    """A whole run's state. env: batched env State (num_envs); obs: batched SAC obs."""
+
+    env: State
+    obs: dict
+    agent: sac.SacState
+    buffer: replay.ReplayBuffer
+    key: jax.Array
+    decisions: jax.Array     # () int32 transitions stored
+    env_steps: jax.Array     # () int32
+    episodes: jax.Array      # () int32 training episodes finished
+    successes: jax.Array     # () int32 of which succeeded
+
+
+@dataclasses.dataclass(frozen=True)
+class Program:
+    """The jitted functions of one run (built once by `build`)."""
+
+    cfg: TrainConfig
+    env: MjxEnv
+    spec: agents.AgentSpec
+    skill: skill_lib.Skill
+    with_image: bool
+    init: callable
+    collect_chunk: callable
+    train_chunk: callable
+    evaluate: callable
+    add_demos: callable | None
+
+
+def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array) -> State:
+    fresh = env.reset(key)
+    return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, state)
+
+
+def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
+    """Compile-ready functions for `cfg` on `env` with the fitted `skill`."""
+    spec = agents.make_spec(cfg.agent, cfg.window, cfg.delta, cfg.residual_scale,
+                            skill.gmm.n_components, skill.dim)
+    with_image = cfg.sensor
+    base_cond = skill_lib.condition(skill.gmm)
+    n = cfg.num_envs
+
+    def obs_of(s):
+        return agents.sac_obs(env, s, with_image)
+
+    def obs_spec():
+        s = jax.eval_shape(env.reset, jax.random.key(0))
+        return jax.eval_shape(obs_of, s)
+
+    def act(agent_state, obs, key, deterministic):
+        if not spec.learns:
+            return jnp.zeros(obs["state"].shape[:-1] + (1,))
+        return sac.act(agent_state, obs, key, deterministic)
+
+    def step_all(env_state, action):
+        return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a))(env_state, action)
+
+    def init(key):
+        k_env, k_agent, k_run = jax.random.split(key, 3)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n))
+        obs = jax.vmap(obs_of)(env_state)
+        spec_obs = obs_spec()
+        agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1))
+        buffer = replay.init(cfg.buffer_capacity, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
+        zero = jnp.zeros((), jnp.int32)
+        return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero)
+
+    def iteration(ts: TrainState, learn: bool):
+        key, k_act, k_reset, k_upd = jax.random.split(ts.key, 4)
+        action = act(ts.agent, ts.obs, k_act, False)
+        env_state, info = step_all(ts.env, action)
+        next_obs = jax.vmap(obs_of)(env_state)
+        done = env_state.done
+        transition = replay.Transition(
+            obs=ts.obs, action=action, reward=info["reward"], next_obs=next_obs,
+            terminated=env_state.terminated, truncated=env_state.truncated,
+        )
+        buffer = replay.add(ts.buffer, transition)
+        env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k))(env_state, done, jax.random.split(k_reset, n))
+        obs = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
+                           jax.vmap(obs_of)(env_state), next_obs)
+        agent_state, metrics = ts.agent, {}
+        if learn:
+            agent_state, metrics = sac.update_from_buffer(ts.agent, buffer, k_upd, cfg.updates_per_iteration)
+        metrics = {**metrics,
+                   "train_reward": jnp.mean(info["reward"]),
+                   "episodes_done": jnp.sum(done).astype(jnp.int32),
+                   "episodes_succeeded": jnp.sum(done & info["success"]).astype(jnp.int32)}
+        ts = TrainState(
+            env=env_state, obs=obs, agent=agent_state, buffer=buffer, key=key,
+            decisions=ts.decisions + n, env_steps=ts.env_steps + jnp.sum(info["steps"]),
+            episodes=ts.episodes + metrics["episodes_done"],
+            successes=ts.successes + metrics["episodes_succeeded"],
+        )
+        return ts, metrics
+
+    def chunk(ts: TrainState, learn: bool):
+        ts, metrics = jax.lax.scan(lambda c, _: iteration(c, learn), ts, None, length=cfg.chunk_iterations)
+        return ts, jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
+
+    n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
+
+    def evaluate(agent_state: sac.SacState, key: jax.Array, zero_action: bool = False):
+        """Deterministic episodes, `eval_episodes` in parallel; zero_action=True runs the base GMM."""
+        k_reset, k_run = jax.random.split(key)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.eval_episodes))
+
+        def body(carry, k):
+            s, ret, success, done = carry
+            obs = jax.vmap(obs_of)(s)
+            a = act(agent_state, obs, k, True)
+            if zero_action:
+                a = jnp.zeros_like(a)
+            s2, info = step_all(s, a)
+            live = ~done
+            ret = ret + jnp.where(live, info["reward"], 0.0)
+            success = success | (live & info["success"])
+            return (s2, ret, success, done | s2.done), None
+
+        z = jnp.zeros(cfg.eval_episodes)
+        init = (env_state, z, z.astype(bool), z.astype(bool))
+        (_, ret, success, _), _ = jax.lax.scan(body, init, jax.random.split(k_run, n_decisions))
+        return {"success": success.astype(jnp.float32), "return": ret}
+
+    add_demos = None
+    if cfg.agent == "sac" and cfg.demo_episodes > 0:
+        n_demo_rows = cfg.demo_episodes * cfg.episode_steps
+        if n_demo_rows > cfg.buffer_capacity:
+            raise ValueError(f"buffer_capacity ({cfg.buffer_capacity}) must hold the demo steps "
+                             f"({cfg.demo_episodes} x {cfg.episode_steps})")
+
+        def add_demos(ts: TrainState, key: jax.Array) -> TrainState:
+            """Run the scripted expert (true target) and store its steps as SAC transitions.
+
+            Call on an empty buffer: live rows are packed first and the fill count set to them.
+            """
+            env_state = jax.vmap(env.reset)(jax.random.split(key, cfg.demo_episodes))
+            target = env_state.info["target_true"]
+
+            def body(carry, _):
+                s, done = carry
+                obs = jax.vmap(obs_of)(s)
+                v = jax.vmap(env.expert_action)(s, target)
+                a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
+                s2, info = step_all(s, a)
+                t = replay.Transition(obs=obs, action=a, reward=info["reward"], next_obs=jax.vmap(obs_of)(s2),
+                                      terminated=s2.terminated, truncated=s2.truncated)
+                return (s2, done | s2.done), (t, ~done)
+
+            init = (env_state, jnp.zeros(cfg.demo_episodes, bool))
+            _, (t, live) = jax.lax.scan(body, init, None, length=cfg.episode_steps)
+            t, live = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), (t, live))
+            order = jnp.argsort(~live, stable=True)
+            buffer = replay.add(ts.buffer, jax.tree.map(lambda x: x[order], t))
+            n_live = jnp.sum(live).astype(jnp.int32)
+            buffer = buffer.replace(position=n_live % buffer.capacity, size=n_live)
+            return ts.replace(buffer=buffer)
+
+        add_demos = jax.jit(add_demos)
+
+    return Program(
+        cfg=cfg, env=env, spec=spec, skill=skill, with_image=with_image,
+        init=jax.jit(init),
+        collect_chunk=jax.jit(lambda ts: chunk(ts, False)),
+        train_chunk=jax.jit(lambda ts: chunk(ts, True)),
+        evaluate=jax.jit(evaluate, static_argnames="zero_action"),
+        add_demos=add_demos,
+    )

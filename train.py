@@ -1,0 +1,116 @@
+"""Train SAC-GMM or a baseline on one env.
+
+    python train.py --env lever --num-envs 64
+    python train.py --env peg --agent resgmm --noise 0 --no-sensor --out runs/peg_resgmm
+    python train.py --config configs/my.yaml --sac.actor_lr 1e-4 --delta.mean_scale 0.02
+
+Defaults come from the typed `TrainConfig`, then `configs/envs/<env>.yaml`, then
+`configs/agents/<agent>.yaml`, then `--config FILE`, then flags. Every config key is a flag
+(`--sac.batch_size 128`, or `--set sac.batch_size=128`).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+SHORT = {  # flag -> config key
+    "env": "env", "agent": "agent", "num_envs": "num_envs", "seed": "seed", "steps": "interactions",
+    "noise": "noise", "reward": "reward",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                allow_abbrev=False)
+    p.add_argument("--env", help="peg | lever | door")
+    p.add_argument("--agent", help="sacgmm | resgmm | sac | gmm")
+    p.add_argument("--num-envs", dest="num_envs", help="parallel environments")
+    p.add_argument("--seed")
+    p.add_argument("--steps", help="interactions: SAC decisions stored (env steps for sac/resgmm)")
+    p.add_argument("--noise", help="std (m) of the observed-target noise; 0 = noise-free ablation")
+    p.add_argument("--reward", help="sparse | dense")
+    p.add_argument("--no-sensor", dest="no_sensor", action="store_true", help="sensor-free ablation")
+    p.add_argument("--config", action="append", default=[], help="YAML file of config keys (repeatable)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key")
+    p.add_argument("--out", help="output directory (default runs/<env>_<agent>_s<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    return p
+
+
+def parse(argv: list[str]):
+    """(TrainConfig, args) from the command line; errors name the bad flag or key."""
+    from sacgmm_jax import config as config_lib
+    from sacgmm_jax.trainer import TrainConfig
+
+    parser = _parser()
+    args, rest = parser.parse_known_args(argv)
+    valid = config_lib.flat_keys(TrainConfig())
+    overrides: dict[str, str] = {}
+    i = 0
+    while i < len(rest):
+        tok = rest[i]
+        if not tok.startswith("--"):
+            parser.error(f"unexpected argument {tok!r}")
+        key, eq, value = tok[2:].partition("=")
+        key = key.replace("-", "_")
+        if key not in valid:
+            parser.error(f"unknown flag --{tok[2:].partition('=')[0]}; valid flags: "
+                         f"{sorted('--' + k.replace('_', '-') for k in SHORT)} and every config key: {valid}")
+        if not eq:
+            if i + 1 >= len(rest):
+                parser.error(f"flag --{key} needs a value")
+            i += 1
+            value = rest[i]
+        overrides[key] = value
+        i += 1
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq:
+            parser.error(f"--set expects KEY=VALUE, got {item!r}")
+        overrides[key.strip()] = value
+    for flag, key in SHORT.items():
+        if getattr(args, flag) is not None:
+            overrides[key] = getattr(args, flag)
+    if args.no_sensor:
+        overrides["sensor"] = "false"
+
+    try:
+        cfg = TrainConfig()
+        env = overrides.get("env", cfg.env)
+        agent = overrides.get("agent", cfg.agent)
+        import envs
+
+        if env not in envs.names():
+            raise ValueError(f"unknown env {env!r}; valid envs: {envs.names()}")
+        layers = [ROOT / "configs" / "envs" / f"{env}.yaml", ROOT / "configs" / "agents" / f"{agent}.yaml"]
+        for path in layers:
+            if path.exists():
+                cfg = config_lib.load_yaml(cfg, path)
+        for path in args.config:
+            cfg = config_lib.load_yaml(cfg, path)
+        cfg = config_lib.apply_overrides(cfg, overrides)
+    except ValueError as e:
+        parser.error(str(e))
+    return cfg, args
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, args = parse(sys.argv[1:] if argv is None else argv)
+    from sacgmm_jax import run as run_lib
+
+    out = args.out or f"runs/{cfg.env}_{cfg.agent}_s{cfg.seed}"
+    try:
+        summary = run_lib.run(cfg, out, resume=args.resume, progress=not args.no_progress)
+    except run_lib.TrainingDiverged as e:
+        print(f"error: training diverged: {e}", file=sys.stderr)
+        return 1
+    print(run_lib.format_summary(summary))
+    print(f"outputs in {out}/ (metrics.jsonl, success.png, summary.json)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
