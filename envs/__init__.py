@@ -4,5 +4,13 @@
 `state = env.step(state, action)`.
 """
 from envs.base import EnvConfig, MjxEnv, State, make, names, register
+from envs import peg  # noqa: F401  (registers "peg")
+from envs.peg import PegConfig, PegEnv
+from envs import lever, door  # noqa: F401  (registers "lever", "door")
+from envs.door import DoorConfig, DoorEnv
+from envs.lever import LeverConfig, LeverEnv
 
-__all__ = ["EnvConfig", "MjxEnv", "State", "make", "names", "register"]
+__all__ = [
+    "DoorConfig", "DoorEnv", "EnvConfig", "LeverConfig", "LeverEnv", "MjxEnv", "PegConfig", "PegEnv", "State",
+    "make", "names", "register",
+]

@@ -3,8 +3,11 @@
 A `Gmm` holds log-priors, means and lower Cholesky factors of the covariances, so any
 parameter value is a valid mixture. All functions are pure and shape-polymorphic only in
 the ways their docstrings say; batch axes (over points, over mixtures) come from `vmap`.
+`from_arrays` and `validate` check on the host and raise ValueError; the rest is jittable.
 """
 from __future__ import annotations
+
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -144,3 +147,77 @@ def log_responsibilities(gmm: Gmm, x: jax.Array) -> jax.Array:
 def responsibilities(gmm: Gmm, x: jax.Array) -> jax.Array:
     """p(k | x). x (D,) -> (K,)."""
     return jnp.exp(log_responsibilities(gmm, x))
+
+
+def validate(gmm: Gmm) -> Gmm:
+    """Check a `Gmm` on the host and return it unchanged.
+
+    Shapes must be log_priors (K,), means (K, D), chol (K, D, D); all finite; priors
+    normalised (|logsumexp(log_priors)| <= 1e-5); each chol lower-triangular with a positive
+    diagonal. Raises ValueError naming the bad field. Not for use under `jit`.
+    """
+    log_priors, means, chol = (np.asarray(a, dtype=np.float64) for a in (gmm.log_priors, gmm.means, gmm.chol))
+    if means.ndim != 2:
+        raise ValueError(f"means must have shape (K, D), got {means.shape}")
+    k, d = means.shape
+    if log_priors.shape != (k,):
+        raise ValueError(f"log_priors must have shape ({k},) to match means {means.shape}, got {log_priors.shape}")
+    if chol.shape != (k, d, d):
+        raise ValueError(f"chol must have shape ({k}, {d}, {d}) to match means {means.shape}, got {chol.shape}")
+    if np.any(np.isnan(log_priors)) or np.any(log_priors == np.inf):
+        raise ValueError(f"log_priors contain NaN or +inf: {log_priors}")
+    for name, a in (("means", means), ("chol", chol)):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} contain NaN or inf")
+    total = np.logaddexp.reduce(log_priors)
+    if abs(total) > 1e-5:
+        raise ValueError(f"priors must sum to 1, got sum {np.exp(total):.6g}")
+    if np.any(np.triu(chol, 1) != 0):
+        bad = int(np.argmax(np.any(np.triu(chol, 1) != 0, axis=(1, 2))))
+        raise ValueError(f"chol of component {bad} is not lower-triangular")
+    diag = np.diagonal(chol, axis1=-2, axis2=-1)
+    if np.any(diag <= 0):
+        bad = int(np.argmax(np.any(diag <= 0, axis=1)))
+        raise ValueError(f"chol of component {bad} has a non-positive diagonal {diag[bad]} (not PSD)")
+    return gmm
+
+
+def check_indices(dim: int, idx, name: str = "indices") -> tuple[int, ...]:
+    """Normalise an index set into R^dim to a tuple of ints, or raise ValueError.
+
+    Indices must be integers in [0, dim) without repeats and at least one of them.
+    """
+    if isinstance(idx, (int, np.integer)):
+        idx = (idx,)
+    try:
+        idx = tuple(operator.index(i) for i in idx)
+    except TypeError:
+        raise ValueError(f"{name} must be integers, got {idx!r}") from None
+    if not idx:
+        raise ValueError(f"{name} must not be empty")
+    bad = [i for i in idx if not 0 <= i < dim]
+    if bad:
+        raise ValueError(f"{name} {bad} out of range for dimension {dim}")
+    if len(set(idx)) != len(idx):
+        raise ValueError(f"{name} {idx} contain repeats")
+    return idx
+
+
+def marginal(gmm: Gmm, idx) -> Gmm:
+    """Marginal mixture over the joint dimensions `idx` (static, in that order).
+
+    Gmm over R^D -> Gmm over R^len(idx); priors unchanged. Works under `jit`, `vmap`, `grad`
+    (the Cholesky factor of the kept block is recomputed).
+    """
+    idx = check_indices(gmm.dim, idx)
+    sel = jnp.asarray(idx)
+    cov = gmm.covariances[:, sel][:, :, sel]
+    return Gmm(log_priors=gmm.log_priors, means=gmm.means[:, sel], chol=jnp.linalg.cholesky(cov))
+
+
+def sample(gmm: Gmm, key: jax.Array, n: int) -> jax.Array:
+    """n samples from the mixture. -> (n, D). n is static."""
+    key_comp, key_noise = jax.random.split(key)
+    comp = jax.random.categorical(key_comp, gmm.log_priors, shape=(n,))
+    eps = jax.random.normal(key_noise, (n, gmm.dim), dtype=gmm.means.dtype)
+    return gmm.means[comp] + jnp.einsum("nij,nj->ni", gmm.chol[comp], eps)

@@ -83,13 +83,16 @@ def fit_skill(key: jax.Array, demos: dict, cfg: SkillConfig) -> tuple[Skill, sed
 
 def velocity(cond: gmr.Conditional, skill: Skill, pose: jax.Array, target: jax.Array) -> jax.Array:
     """GMR velocity (3,) at `pose` (3,) for an observed `target` (3,); cond from `condition`."""
-    return gmr.predict(cond, pose - target - skill.goal_offset)
+    # Full float32 matmuls: TF32 (the GPU default) visibly perturbs the regression.
+    with jax.default_matmul_precision("highest"):
+        return gmr.predict(cond, pose - target - skill.goal_offset)
 
 
 def condition(gmm: gmm_lib.Gmm) -> gmr.Conditional:
     """xdot | x conditioning of a joint (x, xdot) mixture, computed once per adaptation."""
     d = gmm.means.shape[-1] // 2
-    return gmr.condition(gmm, tuple(range(d)), tuple(range(d, 2 * d)))
+    with jax.default_matmul_precision("highest"):
+        return gmr.condition(gmm, tuple(range(d)), tuple(range(d, 2 * d)))
 
 
 def _digest(demos: dict, cfg: SkillConfig) -> str:

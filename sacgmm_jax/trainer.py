@@ -46,6 +46,7 @@ class TrainConfig:
     sensor: bool = True
     reward: str = "sparse"
     episode_steps: int = 300
+    image_size: int = 64
     sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256)
     delta: adapt.DeltaConfig = adapt.DeltaConfig()
     skill: skill_lib.SkillConfig = skill_lib.SkillConfig()
@@ -72,7 +73,7 @@ class TrainConfig:
 
     def env_overrides(self) -> dict:
         return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
-                "episode_steps": self.episode_steps}
+                "episode_steps": self.episode_steps, "image_size": self.image_size}
 
 
 @struct.dataclass

@@ -1,0 +1,2 @@
+# The fitted GMM alone: no learning, a final evaluation only.
+final_eval_episodes: 100

@@ -1,0 +1,7 @@
+# Res-GMM: SAC adds residual_scale * max_speed * action to the GMM velocity at every step.
+interactions: 16384
+warmup: 1024
+updates_per_iteration: 8
+eval_every: 2048
+checkpoint_every: 8192
+residual_scale: 0.3

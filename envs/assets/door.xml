@@ -1,0 +1,75 @@
+<!-- Door opening: a floating 3-DoF gripper with an eye-in-hand camera pulls a spring-loaded hinged door open
+     by its handle. Geom groups: 0 scene, 1 gripper, 2 door and frame, 3 grasp targets (the beam sensor sees
+     only 3). Every contact comes from the explicit <pair>s below. No cylinders: mjx.ray cannot see them. -->
+<mujoco model="door">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.004" iterations="4" ls_iterations="6" cone="pyramidal" integrator="implicitfast">
+    <flag eulerdamp="disable"/>
+  </option>
+
+  <default>
+    <geom contype="0" conaffinity="0" condim="3" friction="1 0.005 0.0001"/>
+  </default>
+
+  <asset>
+    <!-- mjx.ray indexes mat_rgba, so the model needs at least one material -->
+    <material name="matte" rgba="1 1 1 1"/>
+  </asset>
+
+  <visual>
+    <headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/>
+  </visual>
+
+  <worldbody>
+    <light pos="0 -0.3 1.2" dir="0 0.2 -1" diffuse="0.6 0.6 0.6"/>
+    <geom name="table" type="plane" size="0.6 0.6 0.01" rgba="0.75 0.75 0.72 1" group="0"/>
+
+    <!-- TCP (the point between the pads) sits at qpos[0:3] of the three slide joints -->
+    <body name="gripper" pos="0 0 0" gravcomp="1">
+      <joint name="gx" type="slide" axis="1 0 0" damping="1"/>
+      <joint name="gy" type="slide" axis="0 1 0" damping="1"/>
+      <joint name="gz" type="slide" axis="0 0 1" damping="1"/>
+      <geom name="palm" type="box" size="0.015 0.04 0.008" pos="0 0 0.035" mass="0.5" rgba="0.25 0.25 0.28 1" group="1"/>
+      <site name="tcp" pos="0 0 0" size="0.004"/>
+      <!-- eye in hand: beside and behind the palm, looking down between the pads from the open (+x) side -->
+      <camera name="wrist_cam" pos="0.06 -0.09 0.08" xyaxes="0.878 0.479 0 -0.257 0.471 0.841" fovy="75"/>
+      <!-- the fingers close along y, the door's normal, so pulling pushes on the back pad's face -->
+      <body name="finger_f" pos="0 -0.03 0" gravcomp="1">
+        <joint name="finger_f" type="slide" axis="0 1 0" range="0 0.025" damping="5" armature="0.01"/>
+        <geom name="pad_f" type="box" size="0.01 0.005 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
+      </body>
+      <body name="finger_b" pos="0 0.03 0" gravcomp="1">
+        <joint name="finger_b" type="slide" axis="0 -1 0" range="0 0.025" damping="5" armature="0.01"/>
+        <geom name="pad_b" type="box" size="0.01 0.005 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
+      </body>
+    </body>
+
+    <!-- the base's body_pos is set per episode (the env swaps it into the mjx.Model it steps) -->
+    <body name="door_base" pos="0 0.2 0">
+      <geom name="frame" type="box" size="0.012 0.02 0.15" pos="-0.114 0 0.15" rgba="0.45 0.45 0.5 1" group="2"/>
+      <!-- hinge line at x = -0.1; positive angle swings the free edge towards the robot (-y) -->
+      <body name="door" pos="-0.1 0 0">
+        <joint name="hinge" type="hinge" axis="0 0 -1" range="0 1.5" stiffness="0.5" springref="0" damping="0.2" armature="0.005"/>
+        <geom name="panel" type="box" size="0.1 0.01 0.125" pos="0.1 0 0.13" mass="0.8" rgba="0.55 0.38 0.22 1" group="2"/>
+        <geom name="standoff" type="box" size="0.008 0.026 0.006" pos="0.17 -0.035 0.125" mass="0.02" rgba="0.7 0.7 0.72 1" group="2"/>
+        <!-- vertical handle post, grasped from above -->
+        <geom name="handle" type="capsule" fromto="0.17 -0.06 0.125 0.17 -0.06 0.2" size="0.008" mass="0.05" rgba="0.9 0.15 0.1 1" group="3"/>
+        <site name="handle" pos="0.17 -0.06 0.185" size="0.004"/>
+      </body>
+    </body>
+  </worldbody>
+
+  <contact>
+    <pair geom1="pad_f" geom2="handle" solref="0.01 1"/>
+    <pair geom1="pad_b" geom2="handle" solref="0.01 1"/>
+  </contact>
+
+  <actuator>
+    <!-- ctrl = commanded Cartesian velocity; forcerange makes pushing into things jam, not teleport -->
+    <velocity name="vx" joint="gx" kv="300" forcerange="-25 25"/>
+    <velocity name="vy" joint="gy" kv="300" forcerange="-25 25"/>
+    <velocity name="vz" joint="gz" kv="300" forcerange="-25 25"/>
+    <position name="finger_f" joint="finger_f" kp="500" ctrlrange="0 0.025"/>
+    <position name="finger_b" joint="finger_b" kp="500" ctrlrange="0 0.025"/>
+  </actuator>
+</mujoco>

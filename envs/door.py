@@ -1,0 +1,92 @@
+"""Door opening: grasp the handle of a spring-loaded hinged door and pull it open along its arc.
+
+Scene `assets/door.xml`: a door panel on a hinge (range 0..1.5 rad) with a closing spring
+(`stiffness`, `springref` 0) and damping, so a released door swings shut. The handle is a vertical
+capsule post on a standoff, grasped from above. The sensor is an eye-in-hand RGB camera
+(`wrist_cam`) rendered by ray casting with the geoms' colours and Lambert shading.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+import numpy as np
+
+from envs import camera
+from envs.base import register
+from envs.handle_task import HandleTaskConfig, HandleTaskEnv
+
+
+@dataclasses.dataclass(frozen=True)
+class DoorConfig(HandleTaskConfig):
+    """Door task settings (metres, radians, N m)."""
+
+    object_x_range: tuple[float, float] = (-0.10, 0.0)
+    object_y_range: tuple[float, float] = (0.15, 0.25)
+    gripper_start: tuple[float, float, float] = (0.0, -0.05, 0.27)
+    camera_near: float = 0.0
+    camera_far: float = 0.6
+    success_angle: float = 0.6       # hinge angle (rad) that counts as open
+    door_stiffness: float = 0.5      # closing spring (N m / rad) towards angle 0
+    door_damping: float = 0.2        # hinge damping (N m s / rad)
+    arc_lead: float = 0.35           # expert: aim this far (rad) ahead along the door's arc
+
+    def validate(self) -> None:
+        super().validate()
+        if not 0 < self.success_angle < 1.5:
+            raise ValueError(f"success_angle must be in (0, 1.5) rad, got {self.success_angle}")
+        if self.door_stiffness < 0 or self.door_damping < 0:
+            raise ValueError(
+                f"door_stiffness and door_damping must be >= 0, got {self.door_stiffness}, {self.door_damping}"
+            )
+
+
+class DoorEnv(HandleTaskEnv):
+    """Obs "image" is (3, H, W) RGB from the gripper's `wrist_cam`."""
+
+    config_class: ClassVar[type[DoorConfig]] = DoorConfig
+    xml_name: ClassVar[str] = "door.xml"
+    image_channels: ClassVar[int] = 3
+    camera_name: ClassVar[str] = "wrist_cam"
+    pad_geoms: ClassVar[tuple[str, str]] = ("pad_f", "pad_b")
+    object_base: ClassVar[str] = "door_base"
+    object_joint: ClassVar[str] = "hinge"
+
+    def _load_model(self) -> mujoco.MjModel:
+        m = super()._load_model()
+        hinge = m.joint("hinge")
+        m.jnt_stiffness[hinge.id] = self.config.door_stiffness
+        m.dof_damping[hinge.dofadr] = self.config.door_damping
+        return m
+
+    @property
+    def success_threshold(self) -> float:
+        return self.config.success_angle
+
+    @property
+    def hinge_from_handle(self) -> np.ndarray:
+        """(2,) xy of the hinge axis relative to the closed door's handle grasp point (door geometry)."""
+        m = self.mj_model  # both positions are in the door body's frame, which is not rotated
+        return (m.jnt_pos[m.joint("hinge").id] - m.site_pos[m.site("handle").id])[0:2]
+
+    def expert_pull(self, pos: jax.Array, target: jax.Array) -> jax.Array:
+        # follow the arc the handle would take around the hinge estimated from the target
+        offset = jnp.asarray(self.hinge_from_handle)
+        hinge = target[0:2] + offset
+        radius = jnp.linalg.norm(offset)
+        rel = pos[0:2] - hinge
+        angle = jnp.arctan2(rel[1], rel[0])
+        opened = jnp.arctan2(-offset[1], -offset[0]) - angle
+        lead = jnp.where(opened < self.config.success_angle + 0.1, self.config.arc_lead, 0.0)
+        goal = hinge + radius * jnp.array([jnp.cos(angle - lead), jnp.sin(angle - lead)])
+        return jnp.concatenate([goal, target[2:3]])
+
+    def render_sensor(self, model: mjx.Model, data: mjx.Data) -> jax.Array:
+        return camera.rgb_image(self.camera, model, data)
+
+
+register("door", DoorEnv)

@@ -1,0 +1,388 @@
+"""Soft actor-critic with an optional image autoencoder (SAC-AE / RAE style), as pure functions.
+
+Observations are dicts {"state": (S,), optional "image": (C, H, W) in [0, 1]}. With an
+image, a conv encoder maps it to a latent z and actor and critic see concat(state, z);
+without one they see the state alone (sensor-free ablation, Pendulum).
+
+Who trains what, per gradient step (`update`):
+  * critic loss  -> twin Q networks and the encoder (critic learning rate);
+  * actor loss   -> actor, on *detached* encoder features;
+  * alpha loss   -> log_alpha, towards the target entropy (default -action_dim);
+  * reconstruction loss (+ lambda_z ||z||^2, + decoder weight decay) -> encoder and decoder
+    (autoencoder learning rate);
+  * target critic and its own encoder copy follow by Polyak averaging with rate tau.
+
+Sizes are static (`SacConfig`); the numbers one sweeps over (learning rates, gamma, tau,
+lambda_z, decoder weight decay, initial alpha) are arrays in `SacHparams`, which rides in
+`SacState`, so `vmap(init)` over keys and hparams gives independent agents.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from sacgmm_jax import replay
+from sacgmm_jax.autoencoder import Decoder, Encoder, check_image_shape, reconstruction_loss
+from sacgmm_jax.networks import GaussianActor, TwinCritic, activation, sample_tanh_gaussian
+
+HPARAM_NAMES = (
+    "actor_lr", "critic_lr", "alpha_lr", "ae_lr", "gamma", "tau",
+    "lambda_z", "decoder_weight_decay", "init_alpha",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class SacConfig:
+    """Static SAC settings, and the defaults for `SacHparams`.
+
+    init_alpha defaults to 1.0, as in the ICRA-era SAC-GMM code and SB3; lambda_z to 1e-6 and
+    decoder_weight_decay to 1e-7, as in RAE (the original SAC-GMM code shipped lambda_z = 0).
+    target_entropy None means -action_dim of the SAC action.
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    activation: str = "relu"
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+    batch_size: int = 256
+    latent_dim: int = 50
+    encoder_features: tuple[int, ...] = (32, 64, 128, 256)
+    target_entropy: float | None = None
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    ae_lr: float = 3e-5
+    gamma: float = 0.99
+    tau: float = 0.005
+    init_alpha: float = 1.0
+    lambda_z: float = 1e-6
+    decoder_weight_decay: float = 1e-7
+
+    def __post_init__(self):
+        activation(self.activation)
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be non-empty positive widths, got {self.hidden}")
+        if not self.encoder_features or any(f < 1 for f in self.encoder_features):
+            raise ValueError(f"encoder_features must be non-empty positive, got {self.encoder_features}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.latent_dim < 1:
+            raise ValueError(f"latent_dim must be >= 1, got {self.latent_dim}")
+        if not self.log_std_min < self.log_std_max:
+            raise ValueError(f"need log_std_min < log_std_max, got {self.log_std_min}, {self.log_std_max}")
+        _check_hparam_values({k: getattr(self, k) for k in HPARAM_NAMES})
+
+
+def _check_hparam_values(values: dict[str, Any]) -> None:
+    """Range checks on concrete values (skipped for traced ones, e.g. inside vmap)."""
+    for name, v in values.items():
+        try:
+            arr = np.asarray(v, dtype=np.float64)
+        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+            continue
+        positive = name == "init_alpha" or name.endswith("_lr")
+        unit = name in ("gamma", "tau")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite, got {v}")
+        if positive and not np.all(arr > 0):
+            raise ValueError(f"{name} must be > 0, got {v}")
+        if unit and not np.all((arr >= 0) & (arr <= 1)):
+            raise ValueError(f"{name} must lie in [0, 1], got {v}")
+        if not positive and not unit and not np.all(arr >= 0):
+            raise ValueError(f"{name} must be >= 0, got {v}")
+
+
+@struct.dataclass
+class SacHparams:
+    """Array-valued hyperparameters, () each for one agent (leading axes under vmap)."""
+
+    actor_lr: jax.Array
+    critic_lr: jax.Array
+    alpha_lr: jax.Array
+    ae_lr: jax.Array
+    gamma: jax.Array
+    tau: jax.Array
+    lambda_z: jax.Array
+    decoder_weight_decay: jax.Array
+    init_alpha: jax.Array
+
+    @classmethod
+    def from_config(cls, config: SacConfig, **overrides) -> "SacHparams":
+        """The config's defaults as float32 arrays, with `overrides` (scalars or arrays)."""
+        unknown = sorted(set(overrides) - set(HPARAM_NAMES))
+        if unknown:
+            raise ValueError(f"unknown hparam(s) {unknown}; valid: {list(HPARAM_NAMES)}")
+        values = {k: overrides.get(k, getattr(config, k)) for k in HPARAM_NAMES}
+        _check_hparam_values(values)
+        return cls(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+@struct.dataclass
+class SacState:
+    """Everything one agent needs.
+
+    params:        {"actor", "critic"[, "encoder", "decoder"]}
+    target_params: {"critic"[, "encoder"]}
+    opt_state:     Adam moments: {"actor", "critic" (critic + encoder), "alpha"[, "ae" (encoder + decoder)]}
+    log_alpha:     () temperature, log scale.
+    step:          () int32 gradient steps taken.
+    """
+
+    params: dict
+    target_params: dict
+    opt_state: dict
+    log_alpha: jax.Array
+    hparams: SacHparams
+    step: jax.Array
+    config: SacConfig = struct.field(pytree_node=False)
+    action_dim: int = struct.field(pytree_node=False)
+    state_dim: int = struct.field(pytree_node=False)
+    image_shape: tuple[int, int, int] | None = struct.field(pytree_node=False)
+
+    @property
+    def target_entropy(self) -> float:
+        te = self.config.target_entropy
+        return -float(self.action_dim) if te is None else float(te)
+
+
+class Networks(NamedTuple):
+    actor: GaussianActor
+    critic: TwinCritic
+    encoder: Encoder | None
+    decoder: Decoder | None
+
+
+def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, int, int] | None) -> Networks:
+    """The flax modules for these sizes (no parameters)."""
+    actor = GaussianActor(action_dim, config.hidden, config.activation, config.log_std_min, config.log_std_max)
+    critic = TwinCritic(config.hidden, config.activation)
+    if image_shape is None:
+        return Networks(actor, critic, None, None)
+    encoder = Encoder(config.latent_dim, config.encoder_features)
+    decoder = Decoder(image_shape, config.encoder_features)
+    return Networks(actor, critic, encoder, decoder)
+
+
+def _nets(state: SacState) -> Networks:
+    return make_networks(state.config, state.action_dim, state.image_shape)
+
+
+def check_obs_spec(obs_spec: dict[str, Any], n_conv: int) -> tuple[int, tuple[int, int, int] | None]:
+    """(state_dim, image_shape or None) from {"state": (S,), optional "image": (C, H, W)}."""
+    unknown = sorted(set(obs_spec) - {"state", "image"})
+    if "state" not in obs_spec or unknown:
+        raise ValueError(f"obs_spec must have 'state' and optionally 'image', got keys {sorted(obs_spec)}")
+    state_shape = tuple(obs_spec["state"].shape)
+    if len(state_shape) != 1:
+        raise ValueError(f"obs 'state' must be a vector (S,), got shape {state_shape}")
+    image_shape = None
+    if "image" in obs_spec:
+        image_shape = check_image_shape(obs_spec["image"].shape, n_conv)
+    return state_shape[0], image_shape
+
+
+def _check_obs(state: SacState, obs: dict[str, jax.Array], what: str) -> None:
+    keys = {"state", "image"} if state.image_shape else {"state"}
+    if set(obs) != keys:
+        raise ValueError(f"{what} must have keys {sorted(keys)}, got {sorted(obs)}")
+    if obs["state"].shape[-1:] != (state.state_dim,):
+        raise ValueError(f"{what}['state'] must end in ({state.state_dim},), got {obs['state'].shape}")
+    if state.image_shape and obs["image"].shape[-3:] != state.image_shape:
+        raise ValueError(f"{what}['image'] must end in {state.image_shape}, got {obs['image'].shape}")
+
+
+def init(
+    key: jax.Array,
+    config: SacConfig,
+    obs_spec: dict[str, Any],
+    action_dim: int,
+    hparams: SacHparams | None = None,
+) -> SacState:
+    """Fresh agent. obs_spec: {"state": shape-(S,) spec[, "image": (C, H, W)]}; actions in [-1, 1]^action_dim."""
+    if int(action_dim) < 1:
+        raise ValueError(f"action_dim must be >= 1, got {action_dim}")
+    action_dim = int(action_dim)
+    state_dim, image_shape = check_obs_spec(obs_spec, len(config.encoder_features))
+    hparams = SacHparams.from_config(config) if hparams is None else hparams
+    nets = make_networks(config, action_dim, image_shape)
+    k_actor, k_critic, k_enc, k_dec = jax.random.split(key, 4)
+    feat_dim = state_dim + (config.latent_dim if image_shape else 0)
+    params = {
+        "actor": nets.actor.init(k_actor, jnp.zeros((feat_dim,))),
+        "critic": nets.critic.init(k_critic, jnp.zeros((feat_dim,)), jnp.zeros((action_dim,))),
+    }
+    if image_shape:
+        params["encoder"] = nets.encoder.init(k_enc, jnp.zeros(image_shape))
+        params["decoder"] = nets.decoder.init(k_dec, jnp.zeros((config.latent_dim,)))
+    target_keys = ("critic", "encoder") if image_shape else ("critic",)
+    log_alpha = jnp.log(hparams.init_alpha)
+    adam = optax.scale_by_adam()
+    opt_state = {
+        "actor": adam.init(params["actor"]),
+        "critic": adam.init({k: params[k] for k in target_keys}),
+        "alpha": adam.init(log_alpha),
+    }
+    if image_shape:
+        opt_state["ae"] = adam.init({"encoder": params["encoder"], "decoder": params["decoder"]})
+    return SacState(
+        params=params,
+        target_params={k: params[k] for k in target_keys},
+        opt_state=opt_state,
+        log_alpha=log_alpha,
+        hparams=hparams,
+        step=jnp.zeros((), jnp.int32),
+        config=config,
+        action_dim=action_dim,
+        state_dim=state_dim,
+        image_shape=image_shape,
+    )
+
+
+def features(nets: Networks, encoder_params, obs: dict[str, jax.Array]) -> jax.Array:
+    """Actor/critic input (..., S [+ latent]): the state vector, with the image latent appended."""
+    if nets.encoder is None:
+        return obs["state"]
+    return jnp.concatenate([obs["state"], nets.encoder.apply(encoder_params, obs["image"])], axis=-1)
+
+
+def act(state: SacState, obs: dict[str, jax.Array], key: jax.Array, deterministic: bool = False) -> jax.Array:
+    """Action (..., A) in [-1, 1] for obs with any leading shape; tanh(mean) when deterministic."""
+    _check_obs(state, obs, "obs")
+    nets = _nets(state)
+    s = features(nets, state.params.get("encoder"), obs)
+    mean, log_std = nets.actor.apply(state.params["actor"], s)
+    if deterministic:
+        return jnp.tanh(mean)
+    return sample_tanh_gaussian(key, mean, log_std)[0]
+
+
+def td_target(reward, terminated, next_q, next_log_prob, alpha, gamma) -> jax.Array:
+    """Soft Bellman target r + gamma (1 - terminated) (min Q_targ(s', a') - alpha log pi(a'|s')).
+
+    All (B,) (alpha, gamma scalars). Truncated transitions are not terminated, so they bootstrap.
+    """
+    not_done = 1.0 - terminated.astype(reward.dtype)
+    return reward + gamma * not_done * (next_q - alpha * next_log_prob)
+
+
+def critic_loss(q: jax.Array, target: jax.Array) -> jax.Array:
+    """Sum over critics of the mean squared TD error. q: (n_critics, B), target: (B,)."""
+    return jnp.sum(jnp.mean((q - target) ** 2, axis=-1))
+
+
+def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float) -> jax.Array:
+    """log_alpha * (entropy - target): descending it raises alpha when entropy is below target."""
+    entropy = -jnp.mean(log_prob)
+    return log_alpha * jax.lax.stop_gradient(entropy - target_entropy)
+
+
+def polyak(target, online, tau) -> Any:
+    """target <- tau * online + (1 - tau) * target, leaf by leaf."""
+    return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
+
+
+def _adam_step(params, grads, opt_state, lr):
+    updates, opt_state = optax.scale_by_adam().update(grads, opt_state)
+    return jax.tree.map(lambda p, u: p - lr * u, params, updates), opt_state
+
+
+def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[SacState, dict[str, jax.Array]]:
+    """One gradient step of every loss on a batch (leading axis B on every leaf)."""
+    _check_obs(state, batch.obs, "batch.obs")
+    _check_obs(state, batch.next_obs, "batch.next_obs")
+    nets = _nets(state)
+    hp = state.hparams
+    params, opt_state = dict(state.params), dict(state.opt_state)
+    alpha = jnp.exp(state.log_alpha)
+    k_next, k_pi = jax.random.split(key)
+
+    # Soft target from the target critic (own encoder copy) and the current actor.
+    s_next = jax.lax.stop_gradient(features(nets, params.get("encoder"), batch.next_obs))
+    a_next, logp_next = sample_tanh_gaussian(k_next, *nets.actor.apply(params["actor"], s_next))
+    s_next_targ = features(nets, state.target_params.get("encoder"), batch.next_obs)
+    q_next = jnp.min(nets.critic.apply(state.target_params["critic"], s_next_targ, a_next), axis=0)
+    y = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, q_next, logp_next, alpha, hp.gamma))
+
+    def critic_loss_fn(cp):
+        q = nets.critic.apply(cp["critic"], features(nets, cp.get("encoder"), batch.obs), batch.action)
+        return critic_loss(q, y), q
+
+    critic_keys = tuple(state.target_params)
+    cp = {k: params[k] for k in critic_keys}
+    (c_loss, q), grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(cp)
+    cp, opt_state["critic"] = _adam_step(cp, grads, opt_state["critic"], hp.critic_lr)
+    params.update(cp)
+
+    s = jax.lax.stop_gradient(features(nets, params.get("encoder"), batch.obs))
+
+    def actor_loss_fn(ap):
+        a, logp = sample_tanh_gaussian(k_pi, *nets.actor.apply(ap, s))
+        q_pi = jnp.min(nets.critic.apply(params["critic"], s, a), axis=0)
+        return jnp.mean(alpha * logp - q_pi), logp
+
+    (a_loss, logp), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(params["actor"])
+    params["actor"], opt_state["actor"] = _adam_step(params["actor"], grads, opt_state["actor"], hp.actor_lr)
+
+    al_loss, g_alpha = jax.value_and_grad(alpha_loss)(state.log_alpha, logp, state.target_entropy)
+    log_alpha, opt_state["alpha"] = _adam_step(state.log_alpha, g_alpha, opt_state["alpha"], hp.alpha_lr)
+
+    metrics = {
+        "critic_loss": c_loss,
+        "actor_loss": a_loss,
+        "alpha_loss": al_loss,
+        "alpha": alpha,
+        "entropy": -jnp.mean(logp),
+        "q_mean": jnp.mean(q),
+        "target_q_mean": jnp.mean(y),
+    }
+
+    if nets.encoder is not None:
+
+        def ae_loss_fn(aep):
+            return reconstruction_loss(
+                nets.encoder, nets.decoder, aep["encoder"], aep["decoder"], batch.obs["image"], hp.lambda_z
+            )
+
+        aep = {"encoder": params["encoder"], "decoder": params["decoder"]}
+        (_, ae_aux), grads = jax.value_and_grad(ae_loss_fn, has_aux=True)(aep)
+        # L2 weight decay on the decoder, added to its gradient as in RAE (torch Adam weight_decay).
+        grads["decoder"] = jax.tree.map(
+            lambda g, p: g + hp.decoder_weight_decay * p, grads["decoder"], aep["decoder"]
+        )
+        aep, opt_state["ae"] = _adam_step(aep, grads, opt_state["ae"], hp.ae_lr)
+        params.update(aep)
+        metrics.update(ae_aux)
+
+    target_params = polyak(state.target_params, {k: params[k] for k in critic_keys}, hp.tau)
+    new_state = state.replace(
+        params=params,
+        target_params=target_params,
+        opt_state=opt_state,
+        log_alpha=log_alpha,
+        step=state.step + 1,
+    )
+    return new_state, metrics
+
+
+def update_from_buffer(
+    state: SacState, buffer: replay.ReplayBuffer, key: jax.Array, n_updates: int
+) -> tuple[SacState, dict[str, jax.Array]]:
+    """`n_updates` gradient steps, each on a fresh batch of `config.batch_size` from `buffer`.
+
+    Returns the new state and the metrics averaged over the steps.
+    """
+    if int(n_updates) < 1:
+        raise ValueError(f"n_updates must be >= 1, got {n_updates}")
+
+    def body(st, k):
+        k_sample, k_update = jax.random.split(k)
+        return update(st, replay.sample(buffer, k_sample, st.config.batch_size), k_update)
+
+    state, metrics = jax.lax.scan(body, state, jax.random.split(key, int(n_updates)))
+    return state, jax.tree.map(jnp.mean, metrics)

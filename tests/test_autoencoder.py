@@ -1,0 +1,68 @@
+"""Conv autoencoder: shapes at the real sizes, the loss formula, and that training reconstructs."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sacgmm_jax import autoencoder as ae
+
+
+def blobs(key, n, channels, size):
+    """(n, C, size, size) Gaussian blobs of radius ~size/10 at uniform random centres."""
+    centres = jax.random.uniform(key, (n, 2), minval=0.2 * size, maxval=0.8 * size)
+    grid = jnp.arange(size) + 0.5
+    d2 = (grid[None, :, None] - centres[:, 0, None, None]) ** 2 + (grid[None, None, :] - centres[:, 1, None, None]) ** 2
+    img = jnp.exp(-d2 / (2 * (size / 10) ** 2))
+    return jnp.repeat(img[:, None], channels, axis=1)
+
+
+@pytest.mark.parametrize("channels,size", [(2, 32), (1, 64), (3, 84)])
+def test_shapes_at_real_sizes(channels, size):
+    state = jax.eval_shape(lambda k: ae.init_autoencoder(k, (channels, size, size), latent_dim=16), jax.random.key(0))
+    images = jax.ShapeDtypeStruct((5, channels, size, size), jnp.float32)
+    z = jax.eval_shape(state.encoder.apply, state.encoder_params, images)
+    assert z.shape == (5, 16)
+    recon = jax.eval_shape(state.decoder.apply, state.decoder_params, z)
+    assert recon.shape == (5, channels, size, size)
+    # Extra leading axes pass through.
+    z2 = jax.eval_shape(state.encoder.apply, state.encoder_params, jax.ShapeDtypeStruct((2, 3, channels, size, size), jnp.float32))
+    assert z2.shape == (2, 3, 16)
+
+
+@pytest.fixture(scope="module")
+def small_ae():
+    return ae.init_autoencoder(jax.random.key(0), (1, 32, 32), latent_dim=8, features=(16, 32), learning_rate=1e-3)
+
+
+def test_loss_is_mse_plus_latent_penalty(small_ae):
+    images = blobs(jax.random.key(1), 4, 1, 32)
+    lam = 0.3
+    loss, aux = ae.reconstruction_loss(
+        small_ae.encoder, small_ae.decoder, small_ae.encoder_params, small_ae.decoder_params, images, lam
+    )
+    z = np.asarray(small_ae.encoder.apply(small_ae.encoder_params, images), np.float64)
+    recon = np.asarray(small_ae.decoder.apply(small_ae.decoder_params, jnp.asarray(z, jnp.float32)), np.float64)
+    mse = np.mean((recon - np.asarray(images, np.float64)) ** 2)
+    l2 = np.mean(np.sum(z**2, axis=1))
+    np.testing.assert_allclose(float(aux["recon_loss"]), mse, rtol=1e-5)
+    np.testing.assert_allclose(float(loss), mse + lam * l2, rtol=1e-5)
+    assert np.all(np.abs(z) < 1.0)  # tanh-bounded latent
+
+
+def test_training_reduces_reconstruction_error(small_ae):
+    images = blobs(jax.random.key(2), 32, 1, 32)
+    step = jax.jit(ae.autoencoder_step)
+    state, first = step(small_ae, images)
+    for _ in range(60):
+        state, m = step(state, images)
+    assert np.isfinite(float(m["loss"]))
+    assert float(m["recon_loss"]) < 0.5 * float(first["recon_loss"])
+
+
+def test_bad_image_shape_raises():
+    with pytest.raises(ValueError, match=r"\(C, H, W\)"):
+        ae.init_autoencoder(jax.random.key(0), (32, 32))
+    with pytest.raises(ValueError, match="too small"):
+        ae.init_autoencoder(jax.random.key(0), (1, 4, 4))
+    with pytest.raises(ValueError, match="latent_dim"):
+        ae.init_autoencoder(jax.random.key(0), (1, 32, 32), latent_dim=0)

@@ -1,0 +1,51 @@
+"""train.py's command line: config layering and clear errors (no compilation here)."""
+import numpy as np
+import pytest
+
+import train
+from sacgmm_jax import skill as skill_lib
+
+
+def _error(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        train.parse(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_defaults_and_overrides(tmp_path):
+    cfg, _ = train.parse(["--env", "peg", "--agent", "resgmm", "--num-envs", "8", "--noise", "0",
+                          "--no-sensor", "--sac.actor_lr", "1e-4", "--set", "delta.mean_scale=0.02"])
+    assert (cfg.env, cfg.agent, cfg.num_envs, cfg.noise, cfg.sensor) == ("peg", "resgmm", 8, 0.0, False)
+    assert cfg.sac.actor_lr == 1e-4 and cfg.delta.mean_scale == 0.02
+    f = tmp_path / "c.yaml"
+    f.write_text("num_envs: 4\nsac:\n  batch_size: 32\n")
+    cfg, _ = train.parse(["--config", str(f), "--num-envs", "16"])
+    assert cfg.num_envs == 16 and cfg.sac.batch_size == 32  # flags win over files
+
+
+def test_unknown_flag_lists_valid_ones(capsys):
+    err = _error(capsys, ["--num-env", "4"])
+    assert "unknown flag --num-env" in err and "num_envs" in err
+
+
+def test_unknown_env_and_agent(capsys):
+    assert "unknown env 'kitchen'; valid envs: ['door', 'lever', 'peg']" in _error(capsys, ["--env", "kitchen"])
+    assert "unknown agent 'ppo'" in _error(capsys, ["--agent", "ppo"])
+
+
+def test_bad_values(capsys):
+    assert "'num_envs' expects int, got '4.5'" in _error(capsys, ["--num-envs", "4.5"])
+    assert "'sensor' expects bool" in _error(capsys, ["--set", "sensor=maybe"])
+    assert "unknown config key(s) ['sac.lr']" in _error(capsys, ["--set", "sac.lr=1"])
+    assert "does not exist" in _error(capsys, ["--config", "/nonexistent.yaml"])
+
+
+def test_demos_of_wrong_dimension():
+    good = {"pose": np.zeros((3, 10, 3)), "velocity": np.zeros((3, 10, 3)), "length": np.full(3, 10),
+            "target": np.zeros((3, 3))}
+    skill_lib.check_demos(good)
+    with pytest.raises(ValueError, match=r"demo poses must have shape \(n, T, 3\), got \(3, 10, 2\)"):
+        skill_lib.check_demos({**good, "pose": np.zeros((3, 10, 2)), "velocity": np.zeros((3, 10, 2))})
+    with pytest.raises(ValueError, match="NaN"):
+        skill_lib.check_demos({**good, "pose": np.full((3, 10, 3), np.nan)})

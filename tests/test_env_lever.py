@@ -1,0 +1,116 @@
+"""Lever env: builds in C and MJX, deterministic, expert succeeds, physics and depth sensor behave."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+import handle_task_checks as checks
+from envs.demos import collect_demos
+from envs.lever import LeverConfig, LeverEnv
+
+
+@pytest.fixture(scope="module")
+def lever():
+    return checks.compile_env(LeverEnv())
+
+
+def test_registered_and_config_errors():
+    assert isinstance(envs.make("lever"), LeverEnv)
+    with pytest.raises(ValueError, match="lever_fricton"):
+        LeverEnv(lever_fricton=1.0)
+    with pytest.raises(ValueError, match="success_slide"):
+        LeverEnv(success_slide=0.07)  # beyond the 60 mm track
+    with pytest.raises(ValueError, match="object_x_range"):
+        LeverEnv(object_x_range=(0.1, -0.1))
+
+
+def test_c_model_agrees(lever):
+    checks.check_c_model_agrees(lever)
+
+
+def test_structure_and_spec(lever):
+    checks.check_structure_and_spec(lever)
+
+
+def test_action_shape_error(lever):
+    state = jax.tree.map(lambda x: x[0], lever.reset(checks.keys(0)))
+    with pytest.raises(ValueError, match=r"\(3,\)"):
+        lever.env.step(state, jnp.zeros(4))
+
+
+def test_deterministic_and_vmapped(lever):
+    checks.check_deterministic(lever)
+
+
+def test_target_noise(lever):
+    checks.check_target_noise(lever)
+
+
+def test_expert_succeeds(lever):
+    succeeded = np.concatenate([checks.run_expert(lever, seed, np.zeros(3), 150)[0] for seed in range(10, 15)])
+    assert succeeded.mean() >= 0.95, succeeded
+
+
+def test_expert_two_cm_off_fails(lever):
+    # off across the track: the pads straddle empty space, the beam never breaks, the lever stays
+    succeeded, progress, grasped = checks.run_expert(lever, 20, np.array([0.0, 0.02, 0.0]), 120)
+    assert not succeeded.any() and not grasped.any()
+    assert np.all(progress < 0.005), progress
+
+
+def test_ungrasped_lever_does_not_slide(lever):
+    # kick the lever along its track with the gripper away: joint friction stops it within mm
+    state = lever.reset(checks.keys(30))
+    adr = lever.env.progress_adr
+    qvel = state.data.qvel.at[:, adr].set(jnp.array([0.0, 0.05, 0.1, 0.2]))
+    state = state.replace(data=state.data.replace(qvel=qvel))
+    for _ in range(30):
+        state = lever.step(state, jnp.zeros((checks.BATCH, 3)))
+    slide = np.asarray(state.data.qpos[:, adr])
+    assert np.all(slide < 0.01) and slide[0] == pytest.approx(0.0, abs=1e-4), slide
+    assert not np.any(np.asarray(state.info["grasped"]))
+
+
+def test_depth_sees_lever(lever):
+    checks.check_sensor_sees_handle(lever, lever.reset(checks.keys(40)))
+
+
+def test_moving_lever_moves_depth(lever):
+    checks.check_moving_target_moves_image(lever, lever.reset(checks.keys(41)))
+
+
+def test_no_leakage(lever):
+    checks.check_no_leakage(lever)
+
+
+def test_sensor_off_gives_zeros(lever):
+    state = lever.reset(checks.keys(0))
+    off = LeverEnv(sensor=False)
+    image = jax.vmap(off.sensor_image)(state)
+    assert image.shape == (checks.BATCH, 1, 64, 64) and not np.any(np.asarray(image))
+    assert np.any(np.asarray(state.obs["image"]) < 1)  # while the default sensor sees something
+
+
+def test_collect_demos(lever):
+    demos = collect_demos(lever.env, jax.random.key(50), n=4, batch=checks.BATCH)
+    assert demos["pose"].shape[0] == 4 and np.all(demos["length"] > 10)
+    # each demo ends past the true handle along the track (the slide pushed it to the end stop)
+    end = demos["pose"][np.arange(4), demos["length"] - 1]
+    assert np.all(end[:, 0] - demos["target"][:, 0] > LeverConfig().success_slide - 0.01)
+
+
+def test_dense_reward_shapes_reach_grasp_and_slide(lever):
+    state = jax.tree.map(lambda x: x[0], lever.reset(checks.keys(60)))
+    dense = LeverEnv(reward="dense")
+    dist = float(np.linalg.norm(state.data.site_xpos[dense._handle] - state.data.qpos[:3]))
+    reach = 0.25 * (1 - np.tanh(10 * dist))
+    assert float(dense._reward(state.data, state.info, jnp.array(False))) == pytest.approx(reach, abs=1e-6)
+    slid = state.data.replace(qpos=state.data.qpos.at[dense.progress_adr].set(0.025))  # half way
+    grasped = {**state.info, "grasped": jnp.array(True)}
+    assert float(dense._reward(slid, grasped, jnp.array(True))) == pytest.approx(reach + 0.25 + 0.25 + 1.0, abs=1e-6)
+    assert float(lever.env._reward(slid, grasped, jnp.array(False))) == 0.0  # sparse default
+
+
+def test_nan_ends_episode(lever):
+    checks.check_nan_ends_episode(lever)

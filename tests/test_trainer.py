@@ -1,0 +1,115 @@
+"""The SAC-GMM training program at tiny sizes: every agent on every env, determinism, resume."""
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from sacgmm_jax import gmm as gmm_lib
+from sacgmm_jax import run as run_lib
+from sacgmm_jax import sac, trainer
+from sacgmm_jax import skill as skill_lib
+
+TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4, 4))
+
+
+def tiny_cfg(env, agent, **kw):
+    base = dict(env=env, agent=agent, num_envs=2, interactions=8, window=4, updates_per_iteration=1,
+                warmup=0, buffer_capacity=256, chunk_iterations=1, eval_every=4, eval_episodes=2,
+                final_eval_episodes=2, checkpoint_every=2, episode_steps=12, image_size=16,
+                demo_episodes=2, sac=TINY_SAC, cache_dir="")
+    base.update(kw)
+    return trainer.TrainConfig(**base)
+
+
+def linear_skill(dim=3, k=3, rate=2.0):
+    """A stable skill xdot = -rate x as a joint (x, xdot) mixture (no SEDS fit needed)."""
+    rng = np.random.default_rng(0)
+    a = -rate * np.eye(dim)
+    means, covs = [], []
+    for _ in range(k):
+        mu = rng.normal(scale=0.05, size=dim)
+        s = np.diag(rng.uniform(0.01, 0.03, size=dim) ** 2)
+        means.append(np.concatenate([mu, a @ mu]))
+        covs.append(np.block([[s, s @ a.T], [a @ s, a @ s @ a.T + 1e-6 * np.eye(dim)]]))
+    g = gmm_lib.from_arrays(np.full(k, 1.0 / k), np.stack(means), np.stack(covs))
+    return skill_lib.Skill(gmm=g, goal_offset=jax.numpy.zeros(dim))
+
+
+@pytest.fixture(scope="module")
+def skill():
+    return linear_skill()
+
+
+@pytest.mark.parametrize("env_name", ["peg", "lever", "door"])
+@pytest.mark.parametrize("agent", ["sacgmm", "resgmm", "sac"])
+def test_one_training_chunk_runs(env_name, agent, skill):
+    cfg = tiny_cfg(env_name, agent)
+    program = trainer.build(cfg, envs.make(env_name, **cfg.env_overrides()), skill)
+    ts = program.init(jax.random.key(0))
+    if program.add_demos is not None:
+        ts = program.add_demos(ts, jax.random.key(1))
+        assert int(ts.buffer.size) > 0
+    ts, metrics = program.train_chunk(ts)
+    metrics = jax.device_get(metrics)
+    assert int(ts.decisions) == cfg.num_envs
+    steps = int(ts.env_steps)
+    assert 0 < steps <= cfg.num_envs * program.spec.window
+    for name in ("critic_loss", "actor_loss", "recon_loss"):
+        assert np.isfinite(metrics[name]), name
+    out = jax.device_get(program.evaluate(ts.agent, jax.random.key(2)))
+    assert out["success"].shape == (cfg.eval_episodes,)
+
+
+def test_gmm_agent_only_evaluates(skill, tmp_path):
+    cfg = tiny_cfg("lever", "gmm")
+    summary = run_lib.run(cfg, tmp_path, progress=False,
+                          program=trainer.build(cfg, envs.make("lever", **cfg.env_overrides()), skill))
+    assert summary["interactions"] == 0 and summary["final"]["trials"] == cfg.final_eval_episodes
+
+
+@pytest.fixture(scope="module")
+def lever_program(skill):
+    cfg = tiny_cfg("lever", "sacgmm", interactions=8)
+    return trainer.build(cfg, envs.make("lever", **cfg.env_overrides()), skill)
+
+
+def _records(path):
+    drop = {"chunk_s", "env_steps_per_s"}
+    return [{k: v for k, v in json.loads(line).items() if k not in drop}
+            for line in (path / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_same_seed_same_metrics_and_resume_equals_uninterrupted(lever_program, tmp_path):
+    cfg = lever_program.cfg
+    full = run_lib.run(cfg, tmp_path / "a", progress=False, program=lever_program)
+    again = run_lib.run(cfg, tmp_path / "b", progress=False, program=lever_program)
+    assert _records(tmp_path / "a") == _records(tmp_path / "b")
+    # Killed after the first chunk (its checkpoint is on disk), then resumed.
+    part = run_lib.run(cfg, tmp_path / "c", progress=False, program=lever_program, stop_after_chunks=1)
+    assert part["stopped_early"]
+    resumed = run_lib.run(cfg, tmp_path / "c", progress=False, program=lever_program, resume=True)
+    assert _records(tmp_path / "c") == _records(tmp_path / "a")
+    assert resumed["final"] == full["final"] == again["final"]
+
+
+def test_nan_loss_stops_with_message_and_keeps_checkpoint(lever_program, tmp_path):
+    import dataclasses
+
+    def nan_chunk(ts):
+        ts, metrics = lever_program.train_chunk(ts)
+        return ts, {**metrics, "critic_loss": metrics["critic_loss"] * np.nan}
+
+    calls = {"n": 0}
+
+    def flaky(ts):
+        calls["n"] += 1
+        return lever_program.train_chunk(ts) if calls["n"] == 1 else nan_chunk(ts)
+
+    program = dataclasses.replace(lever_program, train_chunk=flaky)
+    with pytest.raises(run_lib.TrainingDiverged, match=r"critic_loss became NaN/inf .* after decision 2"):
+        run_lib.run(lever_program.cfg, tmp_path, progress=False, program=program)
+    from sacgmm_jax import checkpoint
+
+    assert checkpoint.manager(tmp_path / "checkpoints").latest_step() == 2
