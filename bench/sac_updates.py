@@ -2,7 +2,7 @@
 
 Each timed call is one jitted `vmap(update_from_buffer)` doing `--n-updates` steps per seed
 on its own buffer of random transitions (images stored uint8). Reported: updates/s of one
-seed and summed over seeds. Use small counts on CPU; `--seeds 1 8 64` on a GPU.
+seed and summed over seeds. Use small counts on CPU (with `--unroll` for images); `--seeds 1 8 64` on a GPU.
 
     python bench/sac_updates.py --seeds 1 8 --modes state image --out bench/results/sac_updates_cpu.json
 """
@@ -56,7 +56,8 @@ def bench_one(mode, n_seeds, args):
     make = jax.jit(jax.vmap(lambda k: (sac.init(k, config, spec, args.action_dim),
                                        filled_buffer(k, spec, args.action_dim, args.capacity))))
     states, buffers = make(keys)
-    step = jax.jit(jax.vmap(functools.partial(sac.update_from_buffer, n_updates=args.n_updates)))
+    unroll = args.n_updates if args.unroll else 1
+    step = jax.jit(jax.vmap(functools.partial(sac.update_from_buffer, n_updates=args.n_updates, unroll=unroll)))
     t = time.perf_counter()
     states, metrics = step(states, buffers, keys)
     jax.block_until_ready(states)
@@ -74,6 +75,7 @@ def bench_one(mode, n_seeds, args):
         "batch": args.batch,
         "image": list(spec["image"].shape) if "image" in spec else None,
         "n_updates_per_call": args.n_updates,
+        "unrolled": bool(args.unroll),
         "first_call_s": compile_s,
         "call_s": times,
         "updates_per_s_per_seed": args.n_updates / best,
@@ -97,6 +99,7 @@ def main():
     parser.add_argument("--capacity", type=int, default=2048)
     parser.add_argument("--n-updates", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--unroll", action="store_true", help="unroll the update scan (XLA:CPU convs in loops are slow)")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 

@@ -123,12 +123,13 @@ class MjxEnv:
     def step(self, state: State, action: jax.Array) -> State:
         raise NotImplementedError
 
-    def physics(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
-        """Hold `ctrl` for `n_substeps` physics steps."""
+    def physics(self, data: mjx.Data, ctrl: jax.Array, model: mjx.Model | None = None) -> mjx.Data:
+        """Hold `ctrl` for `n_substeps` physics steps (of `model`, default the env's own)."""
         data = data.replace(ctrl=ctrl)
+        model = self.mjx_model if model is None else model
 
         def body(d, _):
-            return mjx.step(self.mjx_model, d), None
+            return mjx.step(model, d), None
 
         data, _ = jax.lax.scan(body, data, None, length=self.config.n_substeps)
         return data

@@ -1,9 +1,14 @@
-"""Door opening: grasp the handle of a spring-loaded hinged door and pull it open along its arc.
+"""Door opening: grasp the handle of a spring-loaded hinged door and push it open along its arc.
 
 Scene `assets/door.xml`: a door panel on a hinge (range 0..1.5 rad) with a closing spring
-(`stiffness`, `springref` 0) and damping, so a released door swings shut. The handle is a vertical
-capsule post on a standoff, grasped from above. The sensor is an eye-in-hand RGB camera
-(`wrist_cam`) rendered by ray casting with the geoms' colours and Lambert shading.
+(`stiffness`, `springref` 0) and damping, so a released door swings shut. The door opens away from
+the robot (+y), so the demonstrated path runs one way from the start through the handle to the open
+door; a pulled door would reverse the approach, which a first-order DS xdot = f(x) cannot represent.
+The handle is a vertical capsule post on a standoff. The gripper starts level with it, its fingers
+close across the approach, so the post enters the open mouth horizontally (no descent for a GMM to
+cut short), and the beam breaks only once the post rests on the stop at the back of the mouth, so
+the grasp, and hence the TCP-to-door relation, is the same in demos and in rollouts. The sensor is
+an eye-in-hand RGB camera (`wrist_cam`) rendered by ray casting with the geoms' colours and Lambert shading.
 """
 from __future__ import annotations
 
@@ -17,7 +22,7 @@ from mujoco import mjx
 import numpy as np
 
 from envs import camera
-from envs.base import register
+from envs.base import State, register
 from envs.handle_task import HandleTaskConfig, HandleTaskEnv
 
 
@@ -27,13 +32,15 @@ class DoorConfig(HandleTaskConfig):
 
     object_x_range: tuple[float, float] = (-0.10, 0.0)
     object_y_range: tuple[float, float] = (0.15, 0.25)
-    gripper_start: tuple[float, float, float] = (0.0, -0.05, 0.27)
+    gripper_start: tuple[float, float, float] = (0.0, -0.05, 0.175)  # about level with the handle
     camera_near: float = 0.0
     camera_far: float = 0.6
     success_angle: float = 0.6       # hinge angle (rad) that counts as open
-    door_stiffness: float = 0.5      # closing spring (N m / rad) towards angle 0
-    door_damping: float = 0.2        # hinge damping (N m s / rad)
+    door_stiffness: float = 0.25     # closing spring (N m / rad) towards angle 0
+    door_damping: float = 0.13       # hinge damping (N m s / rad)
     arc_lead: float = 0.35           # expert: aim this far (rad) ahead along the door's arc
+    approach_height: float = 0.0     # expert: start level with the handle, enter it horizontally
+    seat_depth: float = 0.01         # expert: aim this far (m) beyond the handle so the post seats on the stop
 
     def validate(self) -> None:
         super().validate()
@@ -43,6 +50,8 @@ class DoorConfig(HandleTaskConfig):
             raise ValueError(
                 f"door_stiffness and door_damping must be >= 0, got {self.door_stiffness}, {self.door_damping}"
             )
+        if self.seat_depth < 0:
+            raise ValueError(f"seat_depth must be >= 0, got {self.seat_depth}")
 
 
 class DoorEnv(HandleTaskEnv):
@@ -52,7 +61,7 @@ class DoorEnv(HandleTaskEnv):
     xml_name: ClassVar[str] = "door.xml"
     image_channels: ClassVar[int] = 3
     camera_name: ClassVar[str] = "wrist_cam"
-    pad_geoms: ClassVar[tuple[str, str]] = ("pad_f", "pad_b")
+    pad_geoms: ClassVar[tuple[str, str]] = ("pad_l", "pad_r")
     object_base: ClassVar[str] = "door_base"
     object_joint: ClassVar[str] = "hinge"
 
@@ -73,16 +82,21 @@ class DoorEnv(HandleTaskEnv):
         m = self.mj_model  # both positions are in the door body's frame, which is not rotated
         return (m.jnt_pos[m.joint("hinge").id] - m.site_pos[m.site("handle").id])[0:2]
 
+    def expert_action(self, state: State, target: jax.Array) -> jax.Array:
+        # the beam breaks only once the post rests on the stop, which a P controller aimed at the
+        # post itself would reach only asymptotically: aim through it
+        return super().expert_action(state, target + jnp.array([0.0, self.config.seat_depth, 0.0]))
+
     def expert_pull(self, pos: jax.Array, target: jax.Array) -> jax.Array:
         # follow the arc the handle would take around the hinge estimated from the target
         offset = jnp.asarray(self.hinge_from_handle)
-        hinge = target[0:2] + offset
+        hinge = target[0:2] - jnp.array([0.0, self.config.seat_depth]) + offset
         radius = jnp.linalg.norm(offset)
         rel = pos[0:2] - hinge
         angle = jnp.arctan2(rel[1], rel[0])
-        opened = jnp.arctan2(-offset[1], -offset[0]) - angle
+        opened = angle - jnp.arctan2(-offset[1], -offset[0])  # the hinge axis is +z
         lead = jnp.where(opened < self.config.success_angle + 0.1, self.config.arc_lead, 0.0)
-        goal = hinge + radius * jnp.array([jnp.cos(angle - lead), jnp.sin(angle - lead)])
+        goal = hinge + radius * jnp.array([jnp.cos(angle + lead), jnp.sin(angle + lead)])
         return jnp.concatenate([goal, target[2:3]])
 
     def render_sensor(self, model: mjx.Model, data: mjx.Data) -> jax.Array:

@@ -153,7 +153,7 @@ class HandleTaskEnv(MjxEnv):
         model = self.placed_model(state.info["object_pos"])
         grasped = state.info["grasped"] | self.beam_broken(state.data)
         fingers = jnp.where(grasped, cfg.grip_close, 0.0)
-        data = self.placed_physics(model, state.data, jnp.concatenate([action, jnp.stack([fingers, fingers])]))
+        data = self.physics(state.data, jnp.concatenate([action, jnp.stack([fingers, fingers])]), model)
         unstable = is_unstable(data)
         success = (data.qpos[self.progress_adr] >= self.success_threshold) & ~unstable
         info = {**state.info, "grasped": grasped, "step": state.info["step"] + 1}
@@ -177,14 +177,6 @@ class HandleTaskEnv(MjxEnv):
     def placed_model(self, object_pos: jax.Array) -> mjx.Model:
         """The mjx.Model with the object's base at `object_pos` (3,)."""
         return self.mjx_model.replace(body_pos=self.mjx_model.body_pos.at[self._base].set(object_pos))
-
-    def placed_physics(self, model: mjx.Model, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
-        """Hold `ctrl` for `n_substeps` physics steps of `model` (`MjxEnv.physics` with a placed model)."""
-        def body(d, _):
-            return mjx.step(model, d), None
-
-        data, _ = jax.lax.scan(body, data.replace(ctrl=ctrl), None, length=self.config.n_substeps)
-        return data
 
     def c_model(self, object_pos: np.ndarray) -> mujoco.MjModel:
         """A fresh C MjModel of this task with the object's base at `object_pos` (3,)."""

@@ -68,7 +68,7 @@ def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_ac
     n_batches = math.ceil(episodes / program.cfg.eval_episodes)
     succ, ret = [], []
     for i in range(n_batches):
-        out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action=zero_action))
+        out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action))
         succ.append(out["success"])
         ret.append(out["return"])
     succ = np.concatenate(succ)[:episodes]

@@ -371,11 +371,13 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
 
 
 def update_from_buffer(
-    state: SacState, buffer: replay.ReplayBuffer, key: jax.Array, n_updates: int
+    state: SacState, buffer: replay.ReplayBuffer, key: jax.Array, n_updates: int, unroll: int = 1
 ) -> tuple[SacState, dict[str, jax.Array]]:
     """`n_updates` gradient steps, each on a fresh batch of `config.batch_size` from `buffer`.
 
-    Returns the new state and the metrics averaged over the steps.
+    Returns the new state and the metrics averaged over the steps. `unroll` is passed to
+    `lax.scan`: on XLA:CPU convolutions inside a loop body ran ~30x slower than unrolled
+    (jax 0.6.2), so image agents on CPU want unroll = n_updates; GPUs need no unrolling.
     """
     if int(n_updates) < 1:
         raise ValueError(f"n_updates must be >= 1, got {n_updates}")
@@ -384,5 +386,5 @@ def update_from_buffer(
         k_sample, k_update = jax.random.split(k)
         return update(st, replay.sample(buffer, k_sample, st.config.batch_size), k_update)
 
-    state, metrics = jax.lax.scan(body, state, jax.random.split(key, int(n_updates)))
+    state, metrics = jax.lax.scan(body, state, jax.random.split(key, int(n_updates)), unroll=int(unroll))
     return state, jax.tree.map(jnp.mean, metrics)

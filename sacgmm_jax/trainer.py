@@ -180,8 +180,9 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
     n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
 
-    def evaluate(agent_state: sac.SacState, key: jax.Array, zero_action: bool = False):
-        """Deterministic episodes, `eval_episodes` in parallel; zero_action=True runs the base GMM."""
+    def evaluate(agent_state: sac.SacState, key: jax.Array, zero_action=False):
+        """Deterministic episodes, `eval_episodes` in parallel; zero_action=True runs the base GMM
+        (a traced flag, so the base-GMM and agent evaluations share one compile)."""
         k_reset, k_run = jax.random.split(key)
         env_state = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.eval_episodes))
 
@@ -189,8 +190,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             s, ret, success, done = carry
             obs = jax.vmap(obs_of)(s)
             a = act(agent_state, obs, k, True)
-            if zero_action:
-                a = jnp.zeros_like(a)
+            a = jnp.where(zero_action, jnp.zeros_like(a), a)
             s2, info = step_all(s, a)
             live = ~done
             ret = ret + jnp.where(live, info["reward"], 0.0)
@@ -243,6 +243,6 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         init=jax.jit(init),
         collect_chunk=jax.jit(lambda ts: chunk(ts, False)),
         train_chunk=jax.jit(lambda ts: chunk(ts, True)),
-        evaluate=jax.jit(evaluate, static_argnames="zero_action"),
+        evaluate=jax.jit(evaluate),
         add_demos=add_demos,
     )

@@ -19,6 +19,8 @@ def test_registered_and_config_errors():
         DoorEnv(success_angle=2.0)
     with pytest.raises(ValueError, match="door_stiffness"):
         DoorEnv(door_stiffness=-1.0)
+    with pytest.raises(ValueError, match="seat_depth"):
+        DoorEnv(seat_depth=-0.01)
     with pytest.raises(ValueError, match="unknown config key"):
         DoorEnv(hinge_radius=0.2)
 
@@ -52,11 +54,24 @@ def test_expert_succeeds(door):
     assert succeeded.mean() >= 0.95, succeeded
 
 
-def test_expert_two_cm_off_fails(door):
-    # off along the door's face: the pads straddle empty space beside the post, the beam never breaks
-    succeeded, progress, grasped = checks.run_expert(door, 20, np.array([0.02, 0.0, 0.0]), 120)
+def test_expert_two_cm_short_fails(door):
+    # aimed short along the approach: the post never reaches the beam between the pads, so no grasp
+    succeeded, progress, grasped = checks.run_expert(door, 20, np.array([0.0, -0.02, 0.0]), 120)
     assert not succeeded.any() and not grasped.any()
     assert np.all(progress < 0.02), progress
+
+
+def test_opening_arc_continues_the_approach(door):
+    # push door: the handle swings away from the start (+y), so a first-order DS can represent the path
+    state = door.reset(checks.keys(21))
+    adr = door.env.progress_adr
+    qpos = state.data.qpos.at[:, adr].set(door.env.config.success_angle)
+    opened = state.replace(data=state.data.replace(qpos=qpos))
+    handle = door.env.mj_model.site("handle").id
+    moved = np.asarray(door.kinematic(opened).site_xpos[:, handle] - state.info["target_true"])
+    start = np.asarray(state.obs["pose"] - state.info["target_true"])
+    assert np.all(moved[:, 1] > 0.08) and np.all(start[:, 1] < -0.1), (moved, start)
+    assert np.all(np.abs(moved[:, [0, 2]]) < 0.02), moved
 
 
 def test_released_door_closes(door):

@@ -125,7 +125,7 @@ def _run(key, buffer, train_steps):
 
 
 def test_same_seed_same_parameters(filled_buffer, train_steps):
-    (s1, m1), (s2, m2) = _run(jax.random.key(3), filled_buffer, train_steps), _run(jax.random.key(3), filled_buffer, train_steps)
+    (s1, m1), (s2, _) = _run(jax.random.key(3), filled_buffer, train_steps), _run(jax.random.key(3), filled_buffer, train_steps)
     jax.tree.map(np.testing.assert_array_equal, s1.params, s2.params)
     assert int(s1.step) == 5
     assert all(np.isfinite(float(v)) for v in m1.values())

@@ -42,10 +42,12 @@ def skill():
     return linear_skill()
 
 
+# SAC-GMM with its sensor on every env; the per-step baselines sensor-free, so each case costs
+# one compile of the env step with (or without) the image encoder, not both.
 @pytest.mark.parametrize("env_name", ["peg", "lever", "door"])
 @pytest.mark.parametrize("agent", ["sacgmm", "resgmm", "sac"])
 def test_one_training_chunk_runs(env_name, agent, skill):
-    cfg = tiny_cfg(env_name, agent)
+    cfg = tiny_cfg(env_name, agent, sensor=agent == "sacgmm")
     program = trainer.build(cfg, envs.make(env_name, **cfg.env_overrides()), skill)
     ts = program.init(jax.random.key(0))
     if program.add_demos is not None:
@@ -56,10 +58,8 @@ def test_one_training_chunk_runs(env_name, agent, skill):
     assert int(ts.decisions) == cfg.num_envs
     steps = int(ts.env_steps)
     assert 0 < steps <= cfg.num_envs * program.spec.window
-    for name in ("critic_loss", "actor_loss", "recon_loss"):
+    for name in ("critic_loss", "actor_loss") + (("recon_loss",) if cfg.sensor else ()):
         assert np.isfinite(metrics[name]), name
-    out = jax.device_get(program.evaluate(ts.agent, jax.random.key(2)))
-    assert out["success"].shape == (cfg.eval_episodes,)
 
 
 def test_gmm_agent_only_evaluates(skill, tmp_path):

@@ -1,5 +1,6 @@
-<!-- Door opening: a floating 3-DoF gripper with an eye-in-hand camera pulls a spring-loaded hinged door open
-     by its handle. Geom groups: 0 scene, 1 gripper, 2 door and frame, 3 grasp targets (the beam sensor sees
+<!-- Door opening: a floating 3-DoF gripper with an eye-in-hand camera pushes a spring-loaded hinged door open
+     by its handle: the door swings away from the robot, so the opening arc continues the approach.
+     Geom groups: 0 scene, 1 gripper, 2 door and frame, 3 grasp targets (the beam sensor sees
      only 3). Every contact comes from the explicit <pair>s below. No cylinders: mjx.ray cannot see them. -->
 <mujoco model="door">
   <compiler angle="radian" autolimits="true"/>
@@ -29,30 +30,35 @@
       <joint name="gx" type="slide" axis="1 0 0" damping="1"/>
       <joint name="gy" type="slide" axis="0 1 0" damping="1"/>
       <joint name="gz" type="slide" axis="0 0 1" damping="1"/>
-      <geom name="palm" type="box" size="0.015 0.04 0.008" pos="0 0 0.035" mass="0.5" rgba="0.25 0.25 0.28 1" group="1"/>
+      <!-- heavy, so the stiff velocity servos (kv 3000, stiff against the door spring's lag) stay stable
+           once their force saturates: kv dt / m stays about 2 -->
+      <geom name="palm" type="box" size="0.04 0.015 0.008" pos="0 0 0.035" mass="5.5" rgba="0.25 0.25 0.28 1" group="1"/>
       <site name="tcp" pos="0 0 0" size="0.004"/>
       <!-- eye in hand: beside and behind the palm, looking down between the pads from the open (+x) side -->
       <camera name="wrist_cam" pos="0.06 -0.09 0.08" xyaxes="0.878 0.479 0 -0.257 0.471 0.841" fovy="75"/>
-      <!-- the fingers close along y, the door's normal, so pulling pushes on the back pad's face -->
-      <body name="finger_f" pos="0 -0.03 0" gravcomp="1">
-        <joint name="finger_f" type="slide" axis="0 1 0" range="0 0.025" damping="5" armature="0.01"/>
-        <geom name="pad_f" type="box" size="0.01 0.005 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
+      <!-- the fingers close along x, across the approach: the vertical post enters the open mouth
+           horizontally (a straight path from the start, no descent) and then close on it -->
+      <!-- the back of the mouth: the post comes to rest against it with its axis on the TCP, and it pushes -->
+      <geom name="stop" type="box" size="0.02 0.004 0.02" pos="0 -0.012 0" mass="0.02" rgba="0.25 0.25 0.28 1" group="1"/>
+      <body name="finger_l" pos="-0.03 -0.008 0" gravcomp="1">
+        <joint name="finger_l" type="slide" axis="1 0 0" range="0 0.025" damping="5" armature="0.01"/>
+        <geom name="pad_l" type="box" size="0.005 0.012 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
       </body>
-      <body name="finger_b" pos="0 0.03 0" gravcomp="1">
-        <joint name="finger_b" type="slide" axis="0 -1 0" range="0 0.025" damping="5" armature="0.01"/>
-        <geom name="pad_b" type="box" size="0.01 0.005 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
+      <body name="finger_r" pos="0.03 -0.008 0" gravcomp="1">
+        <joint name="finger_r" type="slide" axis="-1 0 0" range="0 0.025" damping="5" armature="0.01"/>
+        <geom name="pad_r" type="box" size="0.005 0.012 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
       </body>
     </body>
 
     <!-- the base's body_pos is set per episode (the env swaps it into the mjx.Model it steps) -->
     <body name="door_base" pos="0 0.2 0">
       <geom name="frame" type="box" size="0.012 0.02 0.15" pos="-0.114 0 0.15" rgba="0.45 0.45 0.5 1" group="2"/>
-      <!-- hinge line at x = -0.1; positive angle swings the free edge towards the robot (-y) -->
+      <!-- hinge line at x = -0.1; positive angle swings the free edge away from the robot (+y) -->
       <body name="door" pos="-0.1 0 0">
-        <joint name="hinge" type="hinge" axis="0 0 -1" range="0 1.5" stiffness="0.5" springref="0" damping="0.2" armature="0.005"/>
+        <joint name="hinge" type="hinge" axis="0 0 1" range="0 1.5" stiffness="0.25" springref="0" damping="0.13" armature="0.005"/>
         <geom name="panel" type="box" size="0.1 0.01 0.125" pos="0.1 0 0.13" mass="0.8" rgba="0.55 0.38 0.22 1" group="2"/>
         <geom name="standoff" type="box" size="0.008 0.026 0.006" pos="0.17 -0.035 0.125" mass="0.02" rgba="0.7 0.7 0.72 1" group="2"/>
-        <!-- vertical handle post, grasped from above -->
+        <!-- vertical handle post, entered from the front (-y) -->
         <geom name="handle" type="capsule" fromto="0.17 -0.06 0.125 0.17 -0.06 0.2" size="0.008" mass="0.05" rgba="0.9 0.15 0.1 1" group="3"/>
         <site name="handle" pos="0.17 -0.06 0.185" size="0.004"/>
       </body>
@@ -60,16 +66,17 @@
   </worldbody>
 
   <contact>
-    <pair geom1="pad_f" geom2="handle" solref="0.01 1"/>
-    <pair geom1="pad_b" geom2="handle" solref="0.01 1"/>
+    <pair geom1="stop" geom2="handle" solref="0.01 1"/>
+    <pair geom1="pad_l" geom2="handle" solref="0.01 1" friction="2 2 0.005 0.0001 0.0001"/>
+    <pair geom1="pad_r" geom2="handle" solref="0.01 1" friction="2 2 0.005 0.0001 0.0001"/>
   </contact>
 
   <actuator>
     <!-- ctrl = commanded Cartesian velocity; forcerange makes pushing into things jam, not teleport -->
-    <velocity name="vx" joint="gx" kv="300" forcerange="-25 25"/>
-    <velocity name="vy" joint="gy" kv="300" forcerange="-25 25"/>
-    <velocity name="vz" joint="gz" kv="300" forcerange="-25 25"/>
-    <position name="finger_f" joint="finger_f" kp="500" ctrlrange="0 0.025"/>
-    <position name="finger_b" joint="finger_b" kp="500" ctrlrange="0 0.025"/>
+    <velocity name="vx" joint="gx" kv="3000" forcerange="-25 25"/>
+    <velocity name="vy" joint="gy" kv="3000" forcerange="-25 25"/>
+    <velocity name="vz" joint="gz" kv="3000" forcerange="-25 25"/>
+    <position name="finger_l" joint="finger_l" kp="1000" ctrlrange="0 0.025"/>
+    <position name="finger_r" joint="finger_r" kp="1000" ctrlrange="0 0.025"/>
   </actuator>
 </mujoco>
