@@ -119,6 +119,9 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
     with_image = cfg.sensor
     base_cond = skill_lib.condition(skill.gmm)
     n = cfg.num_envs
+    # XLA:CPU runs convolutions inside a scan ~50x slower than unrolled (BENCHMARKS.md): on the
+    # CPU, unroll the loops that hold the image encoder (more compile time, far less run time).
+    cpu_unroll = with_image and jax.default_backend() == "cpu"
 
     def obs_of(s):
         return agents.sac_obs(env, s, with_image)
@@ -161,7 +164,8 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
                            jax.vmap(obs_of)(env_state), next_obs)
         agent_state, metrics = ts.agent, {}
         if learn:
-            agent_state, metrics = sac.update_from_buffer(ts.agent, buffer, k_upd, cfg.updates_per_iteration)
+            agent_state, metrics = sac.update_from_buffer(ts.agent, buffer, k_upd, cfg.updates_per_iteration,
+                                                          unroll=cfg.updates_per_iteration if cpu_unroll else 1)
         metrics = {**metrics,
                    "train_reward": jnp.mean(info["reward"]),
                    "episodes_done": jnp.sum(done).astype(jnp.int32),
@@ -175,7 +179,8 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         return ts, metrics
 
     def chunk(ts: TrainState, learn: bool):
-        ts, metrics = jax.lax.scan(lambda c, _: iteration(c, learn), ts, None, length=cfg.chunk_iterations)
+        ts, metrics = jax.lax.scan(lambda c, _: iteration(c, learn), ts, None, length=cfg.chunk_iterations,
+                                   unroll=cfg.chunk_iterations if cpu_unroll else 1)
         return ts, jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
 
     n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
