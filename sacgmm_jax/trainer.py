@@ -45,6 +45,7 @@ class TrainConfig:
     noise: float = 0.01            # observed-target noise std (m)
     sensor: bool = True
     reward: str = "sparse"
+    reward_scale: float = 100.0    # stored reward = scale x env reward (the original code: 100 x success)
     episode_steps: int = 300
     image_size: int = 64
     sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256)
@@ -62,6 +63,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.warmup < 0 or self.demo_episodes < 0:
             raise ValueError(f"warmup and demo_episodes must be >= 0, got {self.warmup}, {self.demo_episodes}")
+        if not self.reward_scale > 0:
+            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.noise < 0:
             raise ValueError(f"noise must be >= 0, got {self.noise}")
         if self.buffer_capacity < self.num_envs:
@@ -155,7 +158,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         next_obs = jax.vmap(obs_of)(env_state)
         done = env_state.done
         transition = replay.Transition(
-            obs=ts.obs, action=action, reward=info["reward"], next_obs=next_obs,
+            obs=ts.obs, action=action, reward=cfg.reward_scale * info["reward"], next_obs=next_obs,
             terminated=env_state.terminated, truncated=env_state.truncated,
         )
         buffer = replay.add(ts.buffer, transition)
@@ -228,7 +231,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
                 v = jax.vmap(env.expert_action)(s, target)
                 a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
                 s2, info = step_all(s, a)
-                t = replay.Transition(obs=obs, action=a, reward=info["reward"], next_obs=jax.vmap(obs_of)(s2),
+                t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"], next_obs=jax.vmap(obs_of)(s2),
                                       terminated=s2.terminated, truncated=s2.truncated)
                 return (s2, done | s2.done), (t, ~done)
 
