@@ -51,6 +51,8 @@ def main():
     parser.add_argument("--channels", type=int, default=1)
     parser.add_argument("--size", type=int, default=64)
     parser.add_argument("--latent", type=int, default=50)
+    parser.add_argument("--features", type=int, nargs="+", default=[16, 32, 64])
+    parser.add_argument("--patches", type=int, nargs="*", default=[2, 2, 2], help="none: strided convolutions")
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=1e-3)
@@ -61,7 +63,8 @@ def main():
     key = jax.random.key(0)
     k_init, k_fit, k_test, k_train = jax.random.split(key, 4)
     state = jax.jit(lambda k: ae.init_autoencoder(k, (args.channels, args.size, args.size), args.latent,
-                                                  learning_rate=args.lr))(k_init)
+                                                  features=args.features, learning_rate=args.lr,
+                                                  patches=args.patches))(k_init)
     x_fit, y_fit = blob_images(k_fit, 2000, args.channels, args.size)
     x_test, y_test = blob_images(k_test, 500, args.channels, args.size)
 

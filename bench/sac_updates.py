@@ -50,7 +50,8 @@ def filled_buffer(key, spec, action_dim, capacity):
 
 
 def bench_one(mode, n_seeds, args):
-    config = sac.SacConfig(batch_size=args.batch)
+    config = sac.SacConfig(batch_size=args.batch, encoder_features=tuple(args.features),
+                           encoder_patches=tuple(args.patches))
     spec = obs_spec(mode, args.channels, args.size)
     keys = jax.random.split(jax.random.key(0), n_seeds)
     make = jax.jit(jax.vmap(lambda k: (sac.init(k, config, spec, args.action_dim),
@@ -74,6 +75,8 @@ def bench_one(mode, n_seeds, args):
         "seeds": n_seeds,
         "batch": args.batch,
         "image": list(spec["image"].shape) if "image" in spec else None,
+        "encoder_features": list(args.features) if "image" in spec else None,
+        "encoder_patches": list(args.patches) if "image" in spec else None,
         "n_updates_per_call": args.n_updates,
         "unrolled": bool(args.unroll),
         "first_call_s": compile_s,
@@ -96,6 +99,10 @@ def main():
     parser.add_argument("--size", type=int, default=64)
     parser.add_argument("--channels", type=int, default=2)
     parser.add_argument("--action-dim", type=int, default=21)  # K=3, d=3 SAC-GMM action
+    parser.add_argument("--features", type=int, nargs="+", default=list(sac.SacConfig().encoder_features),
+                        help="encoder channels, one layer each")
+    parser.add_argument("--patches", type=int, nargs="*", default=list(sac.SacConfig().encoder_patches),
+                        help="patch size per layer; none: 4x4 stride-2 convolutions")
     parser.add_argument("--capacity", type=int, default=2048)
     parser.add_argument("--n-updates", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3)

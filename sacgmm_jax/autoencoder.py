@@ -1,11 +1,19 @@
 """Convolutional autoencoder for C x H x W sensor images (tactile, depth, RGB).
 
-The encoder is a stack of stride-2 convolutions, a dense layer, LayerNorm and tanh (the
-SAC-AE / RAE head: a bounded, normalised latent is easy for the critic to use). The decoder
-mirrors it with x2 nearest-neighbour upsampling + 3x3 convolutions (its gradient ran ~5x
-faster on XLA:CPU than with stride-2 transposed convolutions, and it has no checkerboard
-artefacts) and crops to the input size, so any H, W >= 8 work (32, 64, 84 are tested). Images are (..., C, H, W) float in [0, 1], channel-first like
-the environments' observations; layout conversion to NHWC happens inside.
+Two layer kinds, chosen by `patches`:
+- patch convolutions (default, `patches=(2, 2, 2)`): layer i is a convolution whose kernel equals
+  its stride p_i (non-overlapping patches), computed as space-to-depth + a dense layer; the
+  decoder mirrors it with dense + depth-to-space. Only matrix products: on XLA:CPU its gradient
+  ran ~40x faster than the strided-conv stack below and, unlike real convolutions, it stays fast
+  inside `lax.scan` (BENCHMARKS.md), so the full trainer runs on a laptop CPU.
+- strided convolutions (`patches=()`): 4x4 stride-2 convolutions, the SAC-AE / DreamerV3 stack;
+  the decoder uses x2 nearest-neighbour upsampling + 3x3 convolutions (no checkerboard
+  artefacts) and crops to the input size.
+
+Either way the encoder ends in a dense layer, LayerNorm and tanh (the SAC-AE / RAE head: a
+bounded, normalised latent is easy for the critic to use). Images are (..., C, H, W) float in
+[0, 1], channel-first like the environments' observations; layout conversion to NHWC happens
+inside. Sizes that the layers do not divide are zero-padded and the reconstruction cropped.
 
 The training objective is the paper's reconstruction loss: a unit-variance Gaussian
 log-likelihood (mean squared error) plus lambda_z * ||z||^2 on the latent.
@@ -24,17 +32,49 @@ from flax import struct
 from sacgmm_jax.networks import activation
 
 
-def check_image_shape(shape: Sequence[int], n_layers: int) -> tuple[int, int, int]:
+def min_image_size(n_layers: int, patches: Sequence[int] = ()) -> int:
+    """Smallest H, W the layers accept."""
+    return max(8, math.prod(patches)) if patches else max(8, 2**n_layers)
+
+
+def check_layers(features: Sequence[int], patches: Sequence[int]) -> None:
+    if not features or any(int(f) < 1 for f in features):
+        raise ValueError(f"encoder features must be non-empty positive channel counts, got {tuple(features)}")
+    if patches and (len(patches) != len(features) or any(int(p) < 1 for p in patches)):
+        raise ValueError(f"patches {tuple(patches)} must give one positive patch size per layer of features "
+                         f"{tuple(features)} (or be empty for strided convolutions)")
+
+
+def check_image_shape(shape: Sequence[int], n_layers: int, patches: Sequence[int] = ()) -> tuple[int, int, int]:
     """Validate a (C, H, W) image shape; returns it as a tuple of ints."""
     shape = tuple(int(s) for s in shape)
     if len(shape) != 3:
         raise ValueError(f"image shape must be (C, H, W), got {shape}")
     c, h, w = shape
-    if c < 1 or min(h, w) < 8 or min(h, w) < 2**n_layers:
-        raise ValueError(
-            f"image shape {shape} too small: need C >= 1 and H, W >= max(8, 2**{n_layers})"
-        )
+    need = min_image_size(n_layers, patches)
+    if c < 1 or min(h, w) < need:
+        raise ValueError(f"image shape {shape} too small: need C >= 1 and H, W >= {need}")
     return shape
+
+
+def _space_to_depth(x: jax.Array, p: int) -> jax.Array:
+    """(B, H, W, C) -> (B, H/p, W/p, p*p*C): each p x p patch becomes one pixel's channels."""
+    b, h, w, c = x.shape
+    x = x.reshape(b, h // p, p, w // p, p, c).transpose(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h // p, w // p, p * p * c)
+
+
+def _depth_to_space(x: jax.Array, p: int) -> jax.Array:
+    """Inverse of `_space_to_depth`."""
+    b, h, w, pc = x.shape
+    c = pc // (p * p)
+    x = x.reshape(b, h, w, p, p, c).transpose(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h * p, w * p, c)
+
+
+def _padded_size(n: int, patches: Sequence[int]) -> int:
+    m = math.prod(patches)
+    return -(-n // m) * m
 
 
 def _flatten_batch(x: jax.Array, n_event: int) -> tuple[jax.Array, tuple[int, ...]]:
@@ -46,7 +86,8 @@ class Encoder(nn.Module):
     """Image (..., C, H, W) in [0, 1] -> latent (..., latent_dim) in (-1, 1)."""
 
     latent_dim: int = 50
-    features: Sequence[int] = (32, 64, 128, 256)
+    features: Sequence[int] = (16, 32, 64)
+    patches: Sequence[int] = (2, 2, 2)
     activation: str = "relu"
 
     @nn.compact
@@ -54,8 +95,15 @@ class Encoder(nn.Module):
         act = activation(self.activation)
         x, batch = _flatten_batch(image, 3)
         x = jnp.transpose(x, (0, 2, 3, 1)) - 0.5  # NCHW -> NHWC, centred pixels
-        for f in self.features:
-            x = act(nn.Conv(f, (4, 4), strides=(2, 2), padding="SAME")(x))
+        if self.patches:
+            h, w = x.shape[1:3]
+            x = jnp.pad(x, ((0, 0), (0, _padded_size(h, self.patches) - h), (0, _padded_size(w, self.patches) - w),
+                            (0, 0)))
+            for f, p in zip(self.features, self.patches):
+                x = act(nn.Dense(f)(_space_to_depth(x, p)))
+        else:
+            for f in self.features:
+                x = act(nn.Conv(f, (4, 4), strides=(2, 2), padding="SAME")(x))
         x = nn.Dense(self.latent_dim)(x.reshape((x.shape[0], -1)))
         z = jnp.tanh(nn.LayerNorm()(x))
         return z.reshape(batch + (self.latent_dim,))
@@ -70,13 +118,16 @@ class Decoder(nn.Module):
     """Latent (..., latent_dim) -> image (..., C, H, W), unbounded (a Gaussian mean)."""
 
     image_shape: tuple[int, int, int]
-    features: Sequence[int] = (32, 64, 128, 256)
+    features: Sequence[int] = (16, 32, 64)
+    patches: Sequence[int] = (2, 2, 2)
     activation: str = "relu"
 
     @nn.compact
     def __call__(self, z: jax.Array) -> jax.Array:
         act = activation(self.activation)
         c, h, w = self.image_shape
+        if self.patches:
+            return self._patch_decode(z, act)
         n = len(self.features)
         # Spatial size after the encoder's n stride-2 SAME convolutions.
         h0, w0 = h, w
@@ -88,6 +139,21 @@ class Decoder(nn.Module):
         for f in reversed(self.features[:-1]):
             x = act(nn.Conv(f, (3, 3), padding="SAME")(_upsample2(x)))
         x = nn.Conv(c, (3, 3), padding="SAME")(_upsample2(x))
+        x = jnp.transpose(x[:, :h, :w, :], (0, 3, 1, 2))
+        return x.reshape(batch + (c, h, w))
+
+    def _patch_decode(self, z: jax.Array, act) -> jax.Array:
+        c, h, w = self.image_shape
+        m = math.prod(self.patches)
+        h0, w0 = _padded_size(h, self.patches) // m, _padded_size(w, self.patches) // m
+        x, batch = _flatten_batch(z, 1)
+        x = act(nn.Dense(h0 * w0 * self.features[-1])(x)).reshape((-1, h0, w0, self.features[-1]))
+        out_channels = (c,) + tuple(self.features[:-1])
+        for i in reversed(range(len(self.patches))):
+            p = self.patches[i]
+            x = _depth_to_space(nn.Dense(p * p * out_channels[i])(x), p)
+            if i > 0:
+                x = act(x)
         x = jnp.transpose(x[:, :h, :w, :], (0, 3, 1, 2))
         return x.reshape(batch + (c, h, w))
 
@@ -127,16 +193,20 @@ def init_autoencoder(
     key: jax.Array,
     image_shape: Sequence[int],
     latent_dim: int = 50,
-    features: Sequence[int] = (32, 64, 128, 256),
+    features: Sequence[int] = (16, 32, 64),
     learning_rate: float = 3e-5,
+    patches: Sequence[int] = (2, 2, 2),
 ) -> AutoencoderState:
-    """Fresh encoder/decoder parameters for (C, H, W) images and an Adam optimiser."""
-    image_shape = check_image_shape(image_shape, len(features))
+    """Fresh encoder/decoder parameters for (C, H, W) images and an Adam optimiser.
+
+    patches=() selects the strided-convolution stack (e.g. features=(32, 64, 128, 256))."""
+    features, patches = tuple(features), tuple(patches)
+    check_layers(features, patches)
+    image_shape = check_image_shape(image_shape, len(features), patches)
     if latent_dim < 1:
         raise ValueError(f"latent_dim must be >= 1, got {latent_dim}")
-    features = tuple(features)
-    encoder = Encoder(latent_dim, features)
-    decoder = Decoder(image_shape, features)
+    encoder = Encoder(latent_dim, features, patches)
+    decoder = Decoder(image_shape, features, patches)
     k_enc, k_dec = jax.random.split(key)
     enc_params = encoder.init(k_enc, jnp.zeros(image_shape))
     dec_params = decoder.init(k_dec, jnp.zeros((latent_dim,)))

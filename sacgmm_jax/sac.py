@@ -28,7 +28,7 @@ import optax
 from flax import struct
 
 from sacgmm_jax import replay
-from sacgmm_jax.autoencoder import Decoder, Encoder, check_image_shape, reconstruction_loss
+from sacgmm_jax.autoencoder import Decoder, Encoder, check_image_shape, check_layers, reconstruction_loss
 from sacgmm_jax.networks import GaussianActor, TwinCritic, activation, sample_tanh_gaussian
 
 HPARAM_NAMES = (
@@ -52,7 +52,8 @@ class SacConfig:
     log_std_max: float = 2.0
     batch_size: int = 256
     latent_dim: int = 50
-    encoder_features: tuple[int, ...] = (32, 64, 128, 256)
+    encoder_features: tuple[int, ...] = (16, 32, 64)
+    encoder_patches: tuple[int, ...] = (2, 2, 2)   # () = 4x4 stride-2 convolutions (autoencoder.py)
     target_entropy: float | None = None
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -68,8 +69,7 @@ class SacConfig:
         activation(self.activation)
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ValueError(f"hidden must be non-empty positive widths, got {self.hidden}")
-        if not self.encoder_features or any(f < 1 for f in self.encoder_features):
-            raise ValueError(f"encoder_features must be non-empty positive, got {self.encoder_features}")
+        check_layers(self.encoder_features, self.encoder_patches)
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.latent_dim < 1:
@@ -164,8 +164,8 @@ def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, in
     critic = TwinCritic(config.hidden, config.activation)
     if image_shape is None:
         return Networks(actor, critic, None, None)
-    encoder = Encoder(config.latent_dim, config.encoder_features)
-    decoder = Decoder(image_shape, config.encoder_features)
+    encoder = Encoder(config.latent_dim, config.encoder_features, config.encoder_patches)
+    decoder = Decoder(image_shape, config.encoder_features, config.encoder_patches)
     return Networks(actor, critic, encoder, decoder)
 
 
@@ -173,7 +173,8 @@ def _nets(state: SacState) -> Networks:
     return make_networks(state.config, state.action_dim, state.image_shape)
 
 
-def check_obs_spec(obs_spec: dict[str, Any], n_conv: int) -> tuple[int, tuple[int, int, int] | None]:
+def check_obs_spec(obs_spec: dict[str, Any], n_conv: int, patches: tuple[int, ...] = ()
+                   ) -> tuple[int, tuple[int, int, int] | None]:
     """(state_dim, image_shape or None) from {"state": (S,), optional "image": (C, H, W)}."""
     unknown = sorted(set(obs_spec) - {"state", "image"})
     if "state" not in obs_spec or unknown:
@@ -183,7 +184,7 @@ def check_obs_spec(obs_spec: dict[str, Any], n_conv: int) -> tuple[int, tuple[in
         raise ValueError(f"obs 'state' must be a vector (S,), got shape {state_shape}")
     image_shape = None
     if "image" in obs_spec:
-        image_shape = check_image_shape(obs_spec["image"].shape, n_conv)
+        image_shape = check_image_shape(obs_spec["image"].shape, n_conv, patches)
     return state_shape[0], image_shape
 
 
@@ -208,7 +209,7 @@ def init(
     if int(action_dim) < 1:
         raise ValueError(f"action_dim must be >= 1, got {action_dim}")
     action_dim = int(action_dim)
-    state_dim, image_shape = check_obs_spec(obs_spec, len(config.encoder_features))
+    state_dim, image_shape = check_obs_spec(obs_spec, len(config.encoder_features), config.encoder_patches)
     hparams = SacHparams.from_config(config) if hparams is None else hparams
     nets = make_networks(config, action_dim, image_shape)
     k_actor, k_critic, k_enc, k_dec = jax.random.split(key, 4)

@@ -1,4 +1,5 @@
-"""Conv autoencoder: shapes at the real sizes, the loss formula, and that training reconstructs."""
+"""Autoencoder (patch and strided-conv layers): shapes at the real sizes, the loss formula, the
+patch layers against a direct convolution, and that training reconstructs."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,9 +17,11 @@ def blobs(key, n, channels, size):
     return jnp.repeat(img[:, None], channels, axis=1)
 
 
+@pytest.mark.parametrize("patches,features", [((4, 2), (32, 64)), ((), (32, 64, 128, 256))])
 @pytest.mark.parametrize("channels,size", [(2, 32), (1, 64), (3, 84)])
-def test_shapes_at_real_sizes(channels, size):
-    state = jax.eval_shape(lambda k: ae.init_autoencoder(k, (channels, size, size), latent_dim=16), jax.random.key(0))
+def test_shapes_at_real_sizes(channels, size, patches, features):
+    state = jax.eval_shape(lambda k: ae.init_autoencoder(k, (channels, size, size), latent_dim=16, features=features,
+                                                         patches=patches), jax.random.key(0))
     images = jax.ShapeDtypeStruct((5, channels, size, size), jnp.float32)
     z = jax.eval_shape(state.encoder.apply, state.encoder_params, images)
     assert z.shape == (5, 16)
@@ -27,6 +30,30 @@ def test_shapes_at_real_sizes(channels, size):
     # Extra leading axes pass through.
     z2 = jax.eval_shape(state.encoder.apply, state.encoder_params, jax.ShapeDtypeStruct((2, 3, channels, size, size), jnp.float32))
     assert z2.shape == (2, 3, 16)
+
+
+def test_patch_layer_is_a_convolution_with_kernel_equal_to_stride():
+    """The first patch layer's output equals lax.conv with the same weights, kernel = stride = 4."""
+    enc = ae.Encoder(latent_dim=4, features=(5,), patches=(4,))
+    images = jax.random.uniform(jax.random.key(3), (2, 3, 16, 16))
+    params = enc.init(jax.random.key(4), images)
+    dense = params["params"]["Dense_0"]
+    # Dense input order is (patch row, patch col, channel): the HWIO kernel of the same conv.
+    kernel = dense["kernel"].reshape(4, 4, 3, 5)
+    x = jnp.transpose(images, (0, 2, 3, 1)) - 0.5
+    conv = jax.lax.conv_general_dilated(x, kernel, (4, 4), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"),
+                                        precision="highest")
+    expected = jax.nn.relu(conv + dense["bias"])
+    _, inter = enc.apply(params, images, capture_intermediates=True)
+    got = inter["intermediates"]["Dense_0"]["__call__"][0]
+    np.testing.assert_allclose(np.asarray(jax.nn.relu(got)), np.asarray(expected), atol=1e-5)
+
+
+def test_bad_layers_raise():
+    with pytest.raises(ValueError, match="one positive patch size per layer"):
+        ae.init_autoencoder(jax.random.key(0), (1, 32, 32), features=(8, 8), patches=(4,))
+    with pytest.raises(ValueError, match="non-empty positive"):
+        ae.init_autoencoder(jax.random.key(0), (1, 32, 32), features=())
 
 
 @pytest.fixture(scope="module")

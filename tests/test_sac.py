@@ -156,7 +156,7 @@ def test_hparams_vmap_gives_different_agents(filled_buffer, train_steps):
 
 def test_image_update_runs_and_reconstruction_improves():
     spec = {"state": jax.ShapeDtypeStruct((3,), jnp.float32), "image": jax.ShapeDtypeStruct((2, 32, 32), jnp.float32)}
-    config = sac.SacConfig(hidden=(64, 64), batch_size=16, latent_dim=16, encoder_features=(32, 64))
+    config = sac.SacConfig(hidden=(64, 64), batch_size=16, latent_dim=16, encoder_features=(16, 32, 64))
     # A larger autoencoder rate than the paper's 3e-5 so a few dozen steps show the trend.
     hp = sac.SacHparams.from_config(config, ae_lr=1e-3)
     state = sac.init(jax.random.key(0), config, spec, 4, hp)

@@ -11,7 +11,7 @@ from sacgmm_jax import run as run_lib
 from sacgmm_jax import sac, trainer
 from sacgmm_jax import skill as skill_lib
 
-TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4, 4))
+TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4))
 
 
 def tiny_cfg(env, agent, **kw):
