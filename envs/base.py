@@ -117,7 +117,9 @@ class MjxEnv:
     def dt(self) -> float:
         return self.config.ctrl_dt
 
-    def reset(self, key: jax.Array) -> State:
+    def reset(self, key: jax.Array, target_noise: jax.Array | None = None) -> State:
+        """A fresh episode. target_noise overrides `config.target_noise` with a (traceable) std,
+        so a sweep can vmap over the noise level; None keeps the config's value."""
         raise NotImplementedError
 
     def step(self, state: State, action: jax.Array) -> State:

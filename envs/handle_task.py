@@ -112,8 +112,9 @@ class HandleTaskEnv(MjxEnv):
         raise NotImplementedError
 
     # -- env API ----------------------------------------------------------------------------
-    def reset(self, key: jax.Array) -> State:
+    def reset(self, key: jax.Array, target_noise: jax.Array | None = None) -> State:
         cfg = self.config
+        sigma = cfg.target_noise if target_noise is None else target_noise
         k_obj, k_grip, k_noise, k_env = jax.random.split(key, 4)
         lo, hi = np.array([cfg.object_x_range, cfg.object_y_range]).T
         xy = jax.random.uniform(k_obj, (2,), minval=lo, maxval=hi)
@@ -127,7 +128,7 @@ class HandleTaskEnv(MjxEnv):
         target_true = data.site_xpos[self._handle]
         info = {
             "target_true": target_true,
-            "target_obs": target_true + cfg.target_noise * jax.random.normal(k_noise, (3,)),
+            "target_obs": target_true + sigma * jax.random.normal(k_noise, (3,)),
             "object_pos": object_pos,
             "grasped": jnp.array(False),
             "step": jnp.array(0, jnp.int32),

@@ -159,8 +159,9 @@ class PegEnv(MjxEnv):
         """The state with obs["image"] recomputed."""
         return state.replace(obs={**state.obs, "image": self.sensor_image(state)})
 
-    def reset(self, key: jax.Array) -> State:
+    def reset(self, key: jax.Array, target_noise: jax.Array | None = None) -> State:
         cfg = self.config
+        sigma = cfg.target_noise if target_noise is None else target_noise
         key, k_board, k_start, k_height, k_noise = jax.random.split(key, 5)
         board_xy = jax.random.uniform(k_board, (2,), minval=-cfg.board_range, maxval=cfg.board_range)
         target = jnp.concatenate([board_xy, jnp.array([self.crest_z])])
@@ -173,7 +174,7 @@ class PegEnv(MjxEnv):
             mocap_pos=data.mocap_pos.at[0].set(target),
         )
         data = mjx.forward(self.mjx_model, data)
-        observed = target + cfg.target_noise * jax.random.normal(k_noise, (3,))
+        observed = target + sigma * jax.random.normal(k_noise, (3,))
         state = State(
             data=data,
             obs={"pose": self._pose(data), "target": observed, "image": jnp.zeros(self.sensor.shape, jnp.float32)},

@@ -63,15 +63,16 @@ def _select(done, a, b):
 
 
 def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, state: State,
-             action: jax.Array) -> tuple[State, dict[str, jax.Array]]:
+             action: jax.Array, scales=None) -> tuple[State, dict[str, jax.Array]]:
     """Run one decision of one env. action: (spec.action_dim,) in [-1, 1] (ignored by gmm).
 
+    scales: optional traced (prior, mean, cov) delta scales for sacgmm (see `adapt.apply_delta`).
     Steps stop counting once the episode ends inside a window; the state is frozen there.
     Returns the state after the decision and {reward (summed), steps, success}.
     """
     max_speed = env.config.max_speed
     if spec.name == "sacgmm":
-        cond = skill_lib.condition(adapt.apply_delta(skill.gmm, action, spec.delta))
+        cond = skill_lib.condition(adapt.apply_delta(skill.gmm, action, spec.delta, scales))
     else:
         cond = base_cond
 

@@ -111,7 +111,7 @@ def apply_overrides(cfg, overrides: dict[str, Any], _prefix: str = ""):
         elif _is_config(sub):
             if not isinstance(value, dict):
                 raise ValueError(f"config key {_prefix + head!r} is a section; give a mapping, got {value!r}")
-            nested.setdefault(head, {}).update(_flatten_mapping(value))
+            nested.setdefault(head, {}).update(flatten_mapping(value))
         else:
             direct[head] = _coerce(value, types[head], _prefix + head)
     for head, sub_over in nested.items():
@@ -119,11 +119,12 @@ def apply_overrides(cfg, overrides: dict[str, Any], _prefix: str = ""):
     return dataclasses.replace(cfg, **direct)
 
 
-def _flatten_mapping(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten_mapping(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"sac": {"actor_lr": 1e-4}} -> {"sac.actor_lr": 1e-4}."""
     out = {}
     for k, v in d.items():
         if isinstance(v, dict):
-            out.update(_flatten_mapping(v, f"{prefix}{k}."))
+            out.update(flatten_mapping(v, f"{prefix}{k}."))
         else:
             out[f"{prefix}{k}"] = v
     return out
@@ -137,4 +138,4 @@ def load_yaml(cfg, path: str | Path):
     data = yaml.safe_load(path.read_text()) or {}
     if not isinstance(data, dict):
         raise ValueError(f"config file {str(path)!r} must hold a mapping, got {type(data).__name__}")
-    return apply_overrides(cfg, _flatten_mapping(data))
+    return apply_overrides(cfg, flatten_mapping(data))

@@ -71,8 +71,11 @@ def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_ac
         out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action))
         succ.append(out["success"])
         ret.append(out["return"])
-    succ = np.concatenate(succ)[:episodes]
-    ret = np.concatenate(ret)[:episodes]
+    return eval_record(np.concatenate(succ)[:episodes], np.concatenate(ret)[:episodes])
+
+
+def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:
+    """Success rate, its 95% interval and the mean return of per-episode results."""
     k = int(succ.sum())
     lo, hi = wilson_interval(k, len(succ))
     return {"success": k / len(succ), "successes": k, "trials": len(succ), "ci95": [lo, hi],

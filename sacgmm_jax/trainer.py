@@ -19,6 +19,7 @@ from flax import struct
 from envs.base import MjxEnv, State
 from sacgmm_jax import adapt, agents, replay, sac
 from sacgmm_jax import skill as skill_lib
+from sacgmm_jax.settings import RunSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,7 +82,8 @@ class TrainConfig:
 
 @struct.dataclass
 class TrainState:
-    """A whole run's state. env: batched env State (num_envs); obs: batched SAC obs."""
+    """A whole run's state. env: batched env State (num_envs); obs: batched SAC obs.
+    settings: a sweep's traced per-run numbers (None: the config's values)."""
 
     env: State
     obs: dict
@@ -92,6 +94,7 @@ class TrainState:
     env_steps: jax.Array     # () int32
     episodes: jax.Array      # () int32 training episodes finished
     successes: jax.Array     # () int32 of which succeeded
+    settings: RunSettings | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,8 +113,12 @@ class Program:
     add_demos: callable | None
 
 
-def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array) -> State:
-    fresh = env.reset(key)
+def _reset(env: MjxEnv, key: jax.Array, settings: RunSettings | None) -> State:
+    return env.reset(key) if settings is None else env.reset(key, target_noise=settings.noise)
+
+
+def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array, settings: RunSettings | None) -> State:
+    fresh = _reset(env, key, settings)
     return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, state)
 
 
@@ -138,23 +145,28 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             return jnp.zeros(obs["state"].shape[:-1] + (1,))
         return sac.act(agent_state, obs, key, deterministic)
 
-    def step_all(env_state, action):
-        return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a))(env_state, action)
+    def step_all(env_state, action, settings):
+        scales = None if settings is None else settings.delta_scales
+        return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a, scales))(env_state, action)
 
-    def init(key):
+    def reset_all(keys, settings):
+        return jax.vmap(lambda k: _reset(env, k, settings))(keys)
+
+    def init(key, settings: RunSettings | None = None):
         k_env, k_agent, k_run = jax.random.split(key, 3)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n))
+        env_state = reset_all(jax.random.split(k_env, n), settings)
         obs = jax.vmap(obs_of)(env_state)
         spec_obs = obs_spec()
-        agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1))
+        agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1),
+                               None if settings is None else settings.hparams)
         buffer = replay.init(cfg.buffer_capacity, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
         zero = jnp.zeros((), jnp.int32)
-        return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero)
+        return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings)
 
     def iteration(ts: TrainState, learn: bool):
         key, k_act, k_reset, k_upd = jax.random.split(ts.key, 4)
         action = act(ts.agent, ts.obs, k_act, False)
-        env_state, info = step_all(ts.env, action)
+        env_state, info = step_all(ts.env, action, ts.settings)
         next_obs = jax.vmap(obs_of)(env_state)
         done = env_state.done
         transition = replay.Transition(
@@ -162,7 +174,8 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             terminated=env_state.terminated, truncated=env_state.truncated,
         )
         buffer = replay.add(ts.buffer, transition)
-        env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k))(env_state, done, jax.random.split(k_reset, n))
+        env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k, ts.settings))(
+            env_state, done, jax.random.split(k_reset, n))
         obs = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
                            jax.vmap(obs_of)(env_state), next_obs)
         agent_state, metrics = ts.agent, {}
@@ -177,7 +190,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             env=env_state, obs=obs, agent=agent_state, buffer=buffer, key=key,
             decisions=ts.decisions + n, env_steps=ts.env_steps + jnp.sum(info["steps"]),
             episodes=ts.episodes + metrics["episodes_done"],
-            successes=ts.successes + metrics["episodes_succeeded"],
+            successes=ts.successes + metrics["episodes_succeeded"], settings=ts.settings,
         )
         return ts, metrics
 
@@ -188,18 +201,18 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
     n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
 
-    def evaluate(agent_state: sac.SacState, key: jax.Array, zero_action=False):
+    def evaluate(agent_state: sac.SacState, key: jax.Array, zero_action=False, settings: RunSettings | None = None):
         """Deterministic episodes, `eval_episodes` in parallel; zero_action=True runs the base GMM
         (a traced flag, so the base-GMM and agent evaluations share one compile)."""
         k_reset, k_run = jax.random.split(key)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.eval_episodes))
+        env_state = reset_all(jax.random.split(k_reset, cfg.eval_episodes), settings)
 
         def body(carry, k):
             s, ret, success, done = carry
             obs = jax.vmap(obs_of)(s)
             a = act(agent_state, obs, k, True)
             a = jnp.where(zero_action, jnp.zeros_like(a), a)
-            s2, info = step_all(s, a)
+            s2, info = step_all(s, a, settings)
             live = ~done
             ret = ret + jnp.where(live, info["reward"], 0.0)
             success = success | (live & info["success"])
@@ -222,7 +235,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
             Call on an empty buffer: live rows are packed first and the fill count set to them.
             """
-            env_state = jax.vmap(env.reset)(jax.random.split(key, cfg.demo_episodes))
+            env_state = reset_all(jax.random.split(key, cfg.demo_episodes), ts.settings)
             target = env_state.info["target_true"]
 
             def body(carry, _):
@@ -230,7 +243,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
                 obs = jax.vmap(obs_of)(s)
                 v = jax.vmap(env.expert_action)(s, target)
                 a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
-                s2, info = step_all(s, a)
+                s2, info = step_all(s, a, ts.settings)
                 t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"], next_obs=jax.vmap(obs_of)(s2),
                                       terminated=s2.terminated, truncated=s2.truncated)
                 return (s2, done | s2.done), (t, ~done)

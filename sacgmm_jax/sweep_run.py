@@ -1,0 +1,283 @@
+"""Running a sweep: one compile per cell, the cell's runs vmapped and sharded over devices.
+
+The host loop is run.py's, over a batch of runs: the same keys from each run's seed, the same
+chunks, evaluations and records, so a run inside a sweep writes what `train.py` would write for
+it alone (to float tolerance). The run axis is sharded over all devices with a `Mesh` and a
+`NamedSharding` (padded to a multiple of the device count); a cell too big for device memory
+runs in groups that fit (memory.py).
+
+Under out_dir:
+  spec.yaml                          the spec as run
+  cells/<cell>/<run>/                config.yaml, metrics.jsonl, summary.json, as train.py writes
+  cells/<cell>/summary.json          the cell's runs and their final success rates
+  table.md, curves.png               tables.py
+A run is done once its summary.json exists; running the spec again into the same out_dir skips
+done runs, so an interrupted sweep resumes where it stopped (the interrupted group restarts).
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Callable
+
+import jax
+import numpy as np
+import yaml
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from sacgmm_jax import config as config_lib
+from sacgmm_jax import memory, run as run_lib, settings as settings_lib, sweep, tables, trainer
+
+
+def _is_main() -> bool:
+    return jax.process_index() == 0
+
+
+def _fetch(tree):
+    """Host numpy copy of a run-sharded tree (gathered from every host when there are several)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return multihost_utils.process_allgather(tree, tiled=True)
+    return jax.device_get(tree)
+
+
+def _run_dir(out: Path, cell: sweep.Cell, r: sweep.Run) -> Path:
+    return out / "cells" / cell.name / r.name
+
+
+def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
+    d = _run_dir(out, cell, r)
+    if not (d / "summary.json").exists():
+        return False
+    saved = yaml.safe_load((d / "config.yaml").read_text())
+    if saved != config_lib.to_dict(r.cfg):
+        raise ValueError(f"{d} holds a finished run with a different config; the spec changed since it ran: "
+                         "use a new output directory (or delete that run)")
+    return True
+
+
+def _budget(cfg: trainer.TrainConfig) -> int:
+    """Decisions a run takes: interactions rounded up to whole chunks (1 for the gmm agent)."""
+    if cfg.agent == "gmm":
+        return 1
+    return math.ceil(cfg.interactions / cfg.decisions_per_chunk) * cfg.decisions_per_chunk
+
+
+class _Batched:
+    """A cell's program, vmapped over runs with the run axis sharded over `mesh`."""
+
+    def __init__(self, program: trainer.Program, mesh: Mesh):
+        self.program = program
+        self.sharding = NamedSharding(mesh, PartitionSpec("runs"))
+        out = dict(out_shardings=self.sharding)
+
+        def start(seed, settings):
+            k_init, k_demo, k_eval, k_base, k_final = jax.random.split(jax.random.key(seed), 5)
+            ts = program.init(k_init, settings)
+            if program.add_demos is not None:
+                ts = program.add_demos(ts, k_demo)
+            return ts, {"eval": k_eval, "base": k_base, "final": k_final}
+
+        self.start = jax.jit(jax.vmap(start), **out)
+        self.collect = jax.jit(jax.vmap(program.collect_chunk), donate_argnums=0, **out)
+        self.train = jax.jit(jax.vmap(program.train_chunk), donate_argnums=0, **out)
+        self.fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out)
+        self._evaluate = jax.jit(jax.vmap(program.evaluate, in_axes=(0, 0, None, 0)), **out)
+
+    def put(self, tree):
+        """Host arrays with a leading run axis, as global arrays sharded over the mesh."""
+        def put(x):
+            x = np.asarray(x)
+            return jax.make_array_from_callback(x.shape, self.sharding, lambda i: x[i])
+
+        return jax.tree.map(put, tree)
+
+    def evaluate(self, agent, key, episodes: int, settings, zero_action: bool = False) -> list[dict]:
+        """run._evaluate for every run: the same batches of eval_episodes and keys."""
+        cfg = self.program.cfg
+        succ, ret = [], []
+        for i in range(math.ceil(episodes / cfg.eval_episodes)):
+            out = _fetch(self._evaluate(agent, self.fold(key, i), zero_action, settings))
+            succ.append(out["success"])
+            ret.append(out["return"])
+        succ = np.concatenate(succ, axis=1)[:, :episodes]
+        ret = np.concatenate(ret, axis=1)[:, :episodes]
+        return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
+
+
+def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size: int, out: Path,
+               tick: Callable[[int], None], stop: Callable[[], bool]) -> bool:
+    """Train `runs` (padded to `size` with copies of the last) as one vmapped batch and write their
+    outputs; False if `stop()` ended it early (nothing written)."""
+    program, cfg = batched.program, cell.cfg
+    t_start = time.perf_counter()
+    padded = runs + [runs[-1]] * (size - len(runs))
+    settings = batched.put(settings_lib.stack([settings_lib.RunSettings.from_config(r.cfg) for r in padded]))
+    seeds = batched.put(np.array([r.cfg.seed for r in padded], np.int32))
+    ts, keys = batched.start(seeds, settings)
+    # From here on the settings are read from ts.settings: the chunks donate ts, and jit may hand
+    # the input arrays back as ts.settings, so `settings` itself can be gone.
+    del settings
+    records: list[list[dict]] = [[] for _ in runs]
+    diverged: list[str | None] = [None] * len(runs)
+
+    def log(per_run: list[dict]) -> None:
+        for i, rec in enumerate(per_run[:len(runs)]):
+            if diverged[i] is None:
+                records[i].append(rec)
+
+    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, zero_action=True)
+    log([{"kind": "baseline", "decisions": 0, "env_steps": 0, **b} for b in base])
+    decisions, steps_before = 0, np.zeros(size, np.int64)
+    while program.spec.learns and decisions < cfg.interactions:
+        before = decisions
+        chunk = batched.collect if before < cfg.warmup else batched.train
+        t_chunk = time.perf_counter()
+        ts, metrics = chunk(ts)
+        metrics = _fetch(metrics)
+        counts = _fetch({"decisions": ts.decisions, "env_steps": ts.env_steps, "episodes": ts.episodes,
+                         "successes": ts.successes})
+        chunk_s = time.perf_counter() - t_chunk
+        decisions = int(counts["decisions"][0])
+        for i in range(len(runs)):
+            bad = [k for k, v in metrics.items() if not np.isfinite(v[i])]
+            if bad and diverged[i] is None:
+                diverged[i] = (f"{', '.join(bad)} became NaN/inf in the chunk after decision {before} "
+                               f"(env step {int(steps_before[i])})")
+        log([{"kind": "train", "decisions": decisions, "env_steps": int(counts["env_steps"][i]),
+              "episodes": int(counts["episodes"][i]),
+              "train_success": int(counts["successes"][i]) / max(int(counts["episodes"][i]), 1),
+              "chunk_s": chunk_s,
+              "env_steps_per_s": (int(counts["env_steps"][i]) - int(steps_before[i])) / chunk_s,
+              **{k: float(v[i]) for k, v in metrics.items()}} for i in range(len(runs))])
+        if decisions // cfg.eval_every > before // cfg.eval_every or decisions >= cfg.interactions:
+            ev = batched.evaluate(ts.agent, batched.fold(keys["eval"], decisions), cfg.eval_episodes, ts.settings)
+            log([{"kind": "eval", "decisions": decisions, "env_steps": int(counts["env_steps"][i]), **e}
+                 for i, e in enumerate(ev)])
+        steps_before = counts["env_steps"]
+        tick((decisions - before) * len(runs))
+        if stop():
+            return False
+    final = batched.evaluate(ts.agent, keys["final"], cfg.final_eval_episodes, ts.settings,
+                             zero_action=not program.spec.learns)
+    env_steps = _fetch(ts.env_steps)
+    wall_s = time.perf_counter() - t_start
+    if _is_main():
+        for i, r in enumerate(runs):
+            _write_run(_run_dir(out, cell, r), r, records[i], final[i], base[i], decisions,
+                       int(env_steps[i]), wall_s, diverged[i], runs[0].name, len(runs))
+    if not program.spec.learns:
+        tick(len(runs))
+    return True
+
+
+def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: dict, decisions: int,
+               env_steps: int, wall_s: float, diverged: str | None, group: str, group_runs: int) -> None:
+    cfg = r.cfg
+    d.mkdir(parents=True, exist_ok=True)
+    if diverged is None:
+        records = records + [{"kind": "final", "decisions": decisions, "env_steps": env_steps, **final}]
+    (d / "config.yaml").write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
+    (d / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in records))
+    summary = {
+        "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
+        "interactions": decisions, "env_steps": env_steps,
+        "final": final if diverged is None else None,
+        "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
+        "diverged": diverged, "values": r.values,
+        "wall_s": wall_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),
+        "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(),
+    }
+    # summary.json is the run's done marker: written last, atomically.
+    tmp = d / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(d / "summary.json")
+
+
+def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
+    rows = []
+    for r in cell.runs:
+        p = _run_dir(out, cell, r) / "summary.json"
+        if p.exists():
+            s = json.loads(p.read_text())
+            rows.append({"run": r.name, "values": r.values, "success": (s["final"] or {}).get("success"),
+                         "diverged": s["diverged"]})
+    done = [x["success"] for x in rows if x["success"] is not None]
+    summary = {"cell": cell.name, "runs": rows, "done": len(rows), "of": len(cell.runs),
+               "mean_success": float(np.mean(done)) if done else None,
+               "std_success": float(np.std(done)) if done else None}
+    d = out / "cells" / cell.name
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "summary.json").write_text(json.dumps(summary, indent=2))
+
+
+def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
+              progress: bool = True, memory_limit: str | None = None,
+              stop_after_chunks: int | None = None) -> dict:
+    """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
+
+    prepare(cfg) -> trainer.Program builds a cell's program (default run.prepare: env, demos,
+    skill). stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group
+    counting as one (to test resuming).
+    Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
+    """
+    prepare = prepare or run_lib.prepare
+    out = Path(out_dir)
+    cells = sweep.expand(spec)
+    if _is_main():
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
+    pending = [(c, [r for r in c.runs if not _is_done(out, c, r)]) for c in cells]
+    n_runs = sum(len(c.runs) for c in cells)
+    n_pending = sum(len(p) for _, p in pending)
+    mesh = Mesh(np.array(jax.devices()), ("runs",))
+    per_device, source = memory.device_budget(memory_limit)
+    if n_pending < n_runs:
+        print(f"sweep {spec.name}: resuming, {n_runs - n_pending} of {n_runs} runs already done in {out}")
+
+    bar = None
+    if progress and _is_main():
+        from tqdm import tqdm
+
+        total = sum(_budget(r.cfg) for c in cells for r in c.runs)
+        done = total - sum(_budget(r.cfg) for _, p in pending for r in p)
+        bar = tqdm(total=total, initial=done, unit="dec", dynamic_ncols=True, desc=spec.name)
+    chunks = {"n": 0}
+
+    def tick(n: int) -> None:
+        chunks["n"] += 1
+        if bar is not None:
+            bar.update(n)
+
+    def stop() -> bool:
+        return stop_after_chunks is not None and chunks["n"] >= stop_after_chunks
+
+    t0, stopped = time.perf_counter(), False
+    for cell, runs in pending:
+        if not runs or stopped:
+            continue
+        if bar is not None:
+            bar.set_postfix_str(cell.name)
+        batched = _Batched(prepare(cell.cfg), mesh)
+        need = memory.run_bytes(batched.program)
+        size = memory.group_size(len(runs), need["total"], per_device, jax.device_count())
+        groups = [runs[i:i + size] for i in range(0, len(runs), size)]
+        if len(groups) > 1:
+            print(f"sweep {spec.name}: cell {cell.name}: {len(runs)} runs x {memory.fmt(need['total'])} "
+                  f"(buffer {memory.fmt(need['buffer'])}) exceed {memory.fmt(per_device)} x {jax.device_count()} "
+                  f"device(s) ({source}); running {len(groups)} groups of {size}")
+        for group in groups:
+            if not _run_group(batched, cell, group, size, out, tick, stop):
+                stopped = True
+                break
+        if _is_main():
+            _write_cell_summary(out, cell)
+    if bar is not None:
+        bar.close()
+    if not stopped and _is_main():
+        tables.write(spec, cells, out)
+    return {"cells": len(cells), "runs": n_runs, "skipped": n_runs - n_pending,
+            "wall_s": time.perf_counter() - t0, "stopped": stopped}

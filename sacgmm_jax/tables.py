@@ -1,0 +1,226 @@
+"""A finished sweep as the paper's tables (ours beside the paper's numbers) and learning curves.
+
+Reads the runs' summary.json and metrics.jsonl under out_dir/cells/ and writes out_dir/table.md
+and out_dir/curves.png. Success is the final evaluation's (final_eval_episodes trials per run),
+as mean +- std over the runs of an entry (the seeds). Layouts (a spec's `table`):
+  table1  models x {peg, lever}                          (paper Table I)
+  table2  models x env x {no noise, noise} x {no sensor, sensor}   (Table II)
+  table3  (model, reward, interactions) x env            (Table III)
+  curve   models x env, for learning curves (the door)
+  plain   one row per cell and vmapped setting (any other sweep)
+"""
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from sacgmm_jax.settings import VMAPPED_KEYS
+
+MODELS = {"gmm": "GMM", "sac": "SAC", "resgmm": "Res-GMM", "sacgmm": "SAC-GMM"}
+ENVS = {"peg": "Peg Insertion", "lever": "Lever Sliding", "door": "Door Opening"}
+SENSORS = {"peg": "tactile", "lever": "depth", "door": "RGB"}
+
+# The paper's success rates (%), from /work/shared/paper/sac_gmm_icra22.tex. None: not applicable
+# ("x" in Table II: the GMM has no sensor to turn on).
+PAPER_TABLE1 = {("gmm", "peg"): 20, ("gmm", "lever"): 54, ("sac", "peg"): 0, ("sac", "lever"): 0,
+                ("resgmm", "peg"): 30, ("resgmm", "lever"): 62, ("sacgmm", "peg"): 86, ("sacgmm", "lever"): 81}
+# (agent, env, noisy, sensor) -> %; column order as in the paper.
+_T2 = {"gmm": {"peg": (20, None, 10, None), "lever": (54, None, 39, None)},
+       "sac": {"peg": (0, 0, 0, 0), "lever": (0, 0, 0, 0)},
+       "resgmm": {"peg": (24, 30, 26, 23), "lever": (49, 62, 29, 38)},
+       "sacgmm": {"peg": (44, 86, 33, 56), "lever": (68, 81, 42, 52)}}
+T2_COLUMNS = ((False, False), (False, True), (True, False), (True, True))   # (noisy, sensor)
+PAPER_TABLE2 = {(a, e, n, s): v[e][i] for a, v in _T2.items() for e in v for i, (n, s) in enumerate(T2_COLUMNS)}
+# (agent, reward) -> (interactions as printed, {env: %})
+PAPER_TABLE3 = {("sac", "dense"): ("60K", {"peg": 60, "lever": 30}),
+                ("sacgmm", "sparse"): ("20K", {"peg": 86, "lever": 81})}
+# Real-robot door (Sec. IV-C): GMM 10%, SAC-GMM 90% after ~100 episodes; SAC and Res-GMM unnumbered.
+PAPER_DOOR = {("gmm", "door"): 10, ("sacgmm", "door"): 90}
+
+NOTES = {
+    "table1": "Note: the paper's Table I numbers are its Table II's *no-noise*, with-sensor columns "
+              "(GMM 20/54, Res-GMM 30/62, SAC-GMM 86/81), although the issue describes Table I as noisy; "
+              "compare with the noise this sweep ran at in mind.",
+    "curve": "Note: the paper's door numbers are from the real robot (GMM 10%, SAC-GMM 90% after ~100 episodes); "
+             "ours are the simulated push door.",
+}
+
+
+def load(out: Path, cells) -> list[dict]:
+    """One dict per finished run: cfg fields, summary, and its eval curve [(decisions, success)]."""
+    runs = []
+    for cell in cells:
+        for r in cell.runs:
+            d = out / "cells" / cell.name / r.name
+            if not (d / "summary.json").exists():
+                continue
+            summary = json.loads((d / "summary.json").read_text())
+            records = [json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
+            curve = [(x["decisions"], x["success"]) for x in records if x["kind"] == "eval"]
+            runs.append({"cell": cell.name, "run": r.name, "cfg": r.cfg, "summary": summary, "curve": curve})
+    return runs
+
+
+def _stats(runs: list[dict]) -> str:
+    ok = [r["summary"]["final"]["success"] for r in runs if r["summary"]["final"] is not None]
+    bad = len(runs) - len(ok)
+    if not ok:
+        return f"diverged ({bad})" if bad else "-"
+    text = f"{100 * np.mean(ok):.0f} ± {100 * np.std(ok):.0f}% (n={len(ok)})"
+    return text + (f", {bad} diverged" if bad else "")
+
+
+def _entry(runs: list[dict], paper) -> str:
+    ours = _stats(runs) if runs else "x"
+    theirs = "x" if paper is None else f"{paper}%"
+    return f"{ours} [paper {theirs}]"
+
+
+def _grid(runs: list[dict], row_of: Callable, col_of: Callable, rows: list, cols: list,
+          row_label: Callable, col_labels: list[str], paper: Callable) -> str:
+    by = defaultdict(list)
+    for r in runs:
+        by[(row_of(r["cfg"]), col_of(r["cfg"]))].append(r)
+    rows = [x for x in rows if any(k[0] == x for k in by)]
+    cols_present = [i for i, c in enumerate(cols) if any(k[1] == c for k in by)]
+    head = "| Model | " + " | ".join(col_labels[i] for i in cols_present) + " |"
+    lines = [head, "|" + " --- |" * (len(cols_present) + 1)]
+    for row in rows:
+        cells = [_entry(by.get((row, cols[i]), []), paper(row, cols[i])) for i in cols_present]
+        lines.append(f"| {row_label(row)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _agents(runs):
+    return [a for a in MODELS if any(r["cfg"].agent == a for r in runs)]
+
+
+def _envs(runs):
+    return [e for e in list(ENVS) + sorted({r["cfg"].env for r in runs} - set(ENVS)) if any(r["cfg"].env == e for r in runs)]
+
+
+def _layout(table: str, runs: list[dict]):
+    """(markdown, panel_of(cfg) -> panel label, line_of(cfg) -> line label) for a layout."""
+    agent = lambda c: c.agent
+    model = lambda c: MODELS.get(c.agent, c.agent)
+    envs = _envs(runs)
+    if table in ("table1", "curve"):
+        paper = PAPER_TABLE1 if table == "table1" else PAPER_DOOR
+        md = _grid(runs, agent, lambda c: c.env, list(MODELS), envs, MODELS.get,
+                   [ENVS.get(e, e) for e in envs], lambda a, e: paper.get((a, e)))
+        return md, lambda c: ENVS.get(c.env, c.env), model
+    if table == "table2":
+        cols = [(e, n, s) for e in envs for n, s in T2_COLUMNS]
+        labels = [f"{ENVS.get(e, e)}, {'with' if n else 'no'} noise, {'with' if s else 'no'} {SENSORS.get(e, 'sensor')}"
+                  for e, n, s in cols]
+        md = _grid(runs, agent, lambda c: (c.env, c.noise > 0, c.sensor), list(MODELS), cols, MODELS.get, labels,
+                   lambda a, col: PAPER_TABLE2.get((a, *col)))
+        panel = lambda c: f"{c.env}, {'noise' if c.noise > 0 else 'no noise'}, {SENSORS.get(c.env, 'sensor')} {'on' if c.sensor else 'off'}"
+        return md, panel, model
+    if table == "table3":
+        keys = sorted({(r["cfg"].agent, r["cfg"].reward, r["cfg"].interactions) for r in runs},
+                      key=lambda k: (list(MODELS).index(k[0]) if k[0] in MODELS else 9, k[1], k[2]))
+
+        def label(k):
+            paper_n = PAPER_TABLE3.get(k[:2], ("?",))[0]
+            return f"{MODELS.get(k[0], k[0])} \\| {k[1]} \\| {k[2]} (paper {paper_n})"
+
+        md = _grid(runs, lambda c: (c.agent, c.reward, c.interactions), lambda c: c.env, keys, envs, label,
+                   [ENVS.get(e, e) for e in envs], lambda k, e: PAPER_TABLE3.get(k[:2], (None, {}))[1].get(e))
+        md = md.replace("| Model |", "| Model \\| reward \\| interactions |", 1)
+        return md, lambda c: ENVS.get(c.env, c.env), lambda c: f"{model(c)}, {c.reward}, {c.interactions}"
+    # plain: one row per (cell, vmapped setting other than the seed)
+    by = defaultdict(list)
+    for r in runs:
+        setting = {k: v for k, v in r["summary"]["values"].items() if k in VMAPPED_KEYS and k != "seed"}
+        by[(r["cell"], json.dumps(setting))].append(r)
+    lines = ["| Cell | Setting | Success | Base GMM |", "| --- | --- | --- | --- |"]
+    for (cell, setting), rs in by.items():
+        base = np.mean([r["summary"]["base_gmm"]["success"] for r in rs])
+        lines.append(f"| {cell} | {setting} | {_stats(rs)} | {100 * base:.0f}% |")
+    return "\n".join(lines), lambda c: c.env, model
+
+
+def _run_list(runs: list[dict]) -> str:
+    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Interactions | Env steps | Group wall (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in runs:
+        s, f = r["summary"], r["summary"]["final"]
+        succ = "diverged" if f is None else f"{100 * f['success']:.0f}% ({f['successes']}/{f['trials']})"
+        ci = "" if f is None else f"[{100 * f['ci95'][0]:.0f}, {100 * f['ci95'][1]:.0f}]%"
+        lines.append(f"| {r['cell']} | {r['run']} | {succ} | {ci} | {100 * s['base_gmm']['success']:.0f}% | "
+                     f"{s['interactions']} | {s['env_steps']} | {s['wall_s']:.0f} |")
+    return "\n".join(lines)
+
+
+def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Callable, title: str) -> None:
+    """Evaluation success against interactions: mean and +-std band over the runs of each line;
+    models without learning (GMM) as a dashed level at their final success."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = list(dict.fromkeys(panel_of(r["cfg"]) for r in runs))
+    ncol = min(len(panels), 4)
+    nrow = -(-len(panels) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False, sharey=True)
+    for ax, panel in zip(axes.flat, panels):
+        lines = defaultdict(list)
+        for r in runs:
+            if panel_of(r["cfg"]) == panel:
+                lines[line_of(r["cfg"])].append(r)
+        for label, rs in lines.items():
+            if not any(r["curve"] for r in rs):
+                ok = [r["summary"]["final"]["success"] for r in rs if r["summary"]["final"]]
+                if ok:
+                    ax.axhline(np.mean(ok), ls="--", color="gray", label=f"{label} (n={len(ok)})")
+                continue
+            xs = sorted({d for r in rs for d, _ in r["curve"]})
+            ys = np.full((len(rs), len(xs)), np.nan)
+            for i, r in enumerate(rs):
+                for d, s in r["curve"]:
+                    ys[i, xs.index(d)] = s
+            mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+            (line,) = ax.plot(xs, mean, marker=".", label=f"{label} (n={len(rs)})")
+            ax.fill_between(xs, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        ax.set_title(panel, fontsize=9)
+        ax.set_xlabel("interactions (decisions)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    axes[0][0].set_ylabel("eval success rate")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write(spec, cells, out: Path) -> str:
+    """Write out/table.md and out/curves.png for the finished runs; returns the markdown."""
+    runs = load(out, cells)
+    if not runs:
+        return ""
+    table, panel_of, line_of = _layout(spec.table, runs)
+    devices = sorted({f"{r['summary']['devices']} x {r['summary']['device_kind']}" for r in runs})
+    walls = {(r["cell"], r["summary"]["group"]): r["summary"]["wall_s"] for r in runs}  # runs of a group share it
+    md = "\n\n".join([
+        f"# Sweep {spec.name}",
+        f"Final success over each run's final evaluation, mean ± std over runs (seeds); "
+        f"[paper X%] is the paper's number for that entry. {len(runs)} runs in {len(cells)} cells, "
+        f"{sum(walls.values()):.0f} s of group wall time on {', '.join(devices)}.",
+        table,
+        *([NOTES[spec.table]] if spec.table in NOTES else []),
+        "![learning curves](curves.png)",
+        "## Runs",
+        _run_list(runs),
+    ]) + "\n"
+    (out / "table.md").write_text(md)
+    plot_curves(runs, out / "curves.png", panel_of, line_of, f"sweep {spec.name}")
+    return md

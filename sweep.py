@@ -1,0 +1,62 @@
+"""Run an ablation sweep from a spec: one compile per cell, the cell's runs in one vmapped program.
+
+    python sweep.py configs/sweeps/table2.yaml
+    python sweep.py configs/sweeps/tiny.yaml --out /tmp/tiny --set num_envs=4
+    python sweep.py configs/sweeps/table1.yaml --memory-limit 16GiB
+
+Writes per-run metrics under OUT/cells/, and OUT/table.md and OUT/curves.png (default OUT:
+results/<spec name>). Run the same command again to resume an interrupted sweep: finished runs
+are skipped. Axes, cells and memory splitting: sacgmm_jax/sweep.py and the README's "Sweeps".
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import yaml
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                allow_abbrev=False)
+    p.add_argument("spec", help="sweep spec YAML (configs/sweeps/*.yaml)")
+    p.add_argument("--out", help="output directory (default results/<spec name>)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config key for every run, on top of the spec's base (YAML value)")
+    p.add_argument("--memory-limit", dest="memory_limit",
+                   help="usable memory per device, e.g. 16GiB (default: the device's free memory, or host RAM)")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first (one process per host)")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    overrides = {}
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq:
+            parser.error(f"--set expects KEY=VALUE, got {item!r}")
+        overrides[key.strip()] = yaml.safe_load(value)
+    import jax
+
+    if args.distributed:
+        jax.distributed.initialize()
+    from sacgmm_jax import sweep, sweep_run
+
+    try:
+        spec = sweep.SweepSpec.load(args.spec, overrides)
+        out = args.out or f"results/{spec.name}"
+        result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit)
+    except ValueError as e:
+        parser.error(str(e))
+    print(f"sweep {spec.name}: {result['runs']} runs in {result['cells']} cells "
+          f"({result['skipped']} already done), {result['wall_s']:.0f} s on {jax.device_count()} x {jax.devices()[0]}")
+    print(f"outputs in {out}/ (table.md, curves.png, cells/)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,226 @@
+"""Sweeps: vmapped runs equal separate runs, resume, tables, bad specs, sharding over 4 devices.
+
+The runs use the physics-free point env (point_env.py) so that the handful of programs this file
+compiles take seconds each; the trainer's own tests cover the MJX envs.
+"""
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import point_env
+from point_env import linear_skill
+from sacgmm_jax import memory, run as run_lib, sweep, sweep_run, trainer
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+BASE = {"env": "point", "num_envs": 2, "interactions": 8, "window": 4, "updates_per_iteration": 2, "warmup": 2,
+        "buffer_capacity": 256, "chunk_iterations": 1, "eval_every": 4, "eval_episodes": 2,
+        "final_eval_episodes": 4, "episode_steps": 16, "image_size": 16,
+        "sensor": False, "cache_dir": "", "sac.batch_size": 8, "sac.latent_dim": 4, "sac.hidden": [16, 16]}
+# Two cells (gmm, sacgmm), each 2 seeds x 2 settings of every vmapped kind (noise, SAC hparam, delta scale).
+SPEC = {"name": "point", "table": "table1", "base": BASE,
+        "axes": {"agent": ["gmm", "sacgmm"], "seed": [0, 1],
+                 "setting": [{"noise": 0.01, "sac.actor_lr": 3e-4, "delta.mean_scale": 0.01},
+                             {"noise": 0.0, "sac.actor_lr": 1e-3, "delta.mean_scale": 0.02}]}}
+TIMING = {"chunk_s", "env_steps_per_s"}
+
+
+def point_prepare(calls=None):
+    skill = linear_skill()
+
+    def prepare(cfg):
+        if calls is not None:
+            calls.append(cfg)
+        return trainer.build(cfg, point_env.PointEnv(**cfg.env_overrides()), skill)
+
+    return prepare
+
+
+def run_point_sweep(spec: dict, out: str, **kw) -> dict:
+    """Entry point for the 4-device subprocess."""
+    with point_env.registered():
+        return sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), out, prepare=point_prepare(), progress=False, **kw)
+
+
+@pytest.fixture(scope="module")
+def point():
+    with point_env.registered():
+        yield
+
+
+@pytest.fixture(scope="module")
+def swept(point, tmp_path_factory):
+    """SPEC run with room for 2 runs at a time, interrupted in the sacgmm cell, then resumed."""
+    out = tmp_path_factory.mktemp("sweep")
+    spec = sweep.SweepSpec.from_dict(SPEC)
+    cells = sweep.expand(spec)
+    need = memory.run_bytes(point_prepare()(cells[1].cfg))["total"]
+    limit = str(int(2.5 * need / memory.BUDGET_FRACTION))
+    calls_first, calls_resume, log = [], [], io.StringIO()
+    with contextlib.redirect_stdout(log):
+        first = sweep_run.run_sweep(spec, out, prepare=point_prepare(calls_first), progress=False,
+                                    memory_limit=limit, stop_after_chunks=2)
+        gmm_mtimes = {p: p.stat().st_mtime_ns for p in (out / "cells" / cells[0].name).rglob("*.json*")}
+        resumed = sweep_run.run_sweep(spec, out, prepare=point_prepare(calls_resume), progress=False,
+                                      memory_limit=limit)
+    return {"out": out, "cells": cells, "first": first, "resumed": resumed, "calls_first": calls_first,
+            "calls_resume": calls_resume, "gmm_mtimes": gmm_mtimes, "log": log.getvalue()}
+
+
+def records(path: Path) -> list[dict]:
+    return [{k: v for k, v in json.loads(line).items() if k not in TIMING}
+            for line in (path / "metrics.jsonl").read_text().splitlines()]
+
+
+def assert_same_records(a: list[dict], b: list[dict]) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.keys() == y.keys(), (x, y)
+        for k in x:
+            if isinstance(x[k], float):
+                np.testing.assert_allclose(x[k], y[k], rtol=1e-5, atol=1e-6, err_msg=f"{k} in {x}")
+            else:
+                assert x[k] == y[k], (k, x, y)
+
+
+def test_spec_splits_vmapped_and_compiled_axes(point):
+    cells = sweep.expand(sweep.SweepSpec.from_dict(SPEC))
+    assert [c.name for c in cells] == ["agent-gmm", "agent-sacgmm"]
+    assert [r.name for r in cells[1].runs] == [
+        "seed-0__noise-0.01__sac.actor_lr-0.0003__delta.mean_scale-0.01",
+        "seed-0__noise-0.0__sac.actor_lr-0.001__delta.mean_scale-0.02",
+        "seed-1__noise-0.01__sac.actor_lr-0.0003__delta.mean_scale-0.01",
+        "seed-1__noise-0.0__sac.actor_lr-0.001__delta.mean_scale-0.02"]
+    r = cells[1].runs[1].cfg
+    assert (r.noise, r.sac.actor_lr, r.delta.mean_scale, r.seed) == (0.0, 1e-3, 0.02, 0)
+    # env / agent YAML layers apply as in train.py (configs/agents/sacgmm.yaml), then base.
+    assert r.delta.cov_scale == 0.1 and r.interactions == 8
+
+
+def test_every_paper_spec_expands():
+    for name, n_cells, n_runs in [("table1", 8, 40), ("table2", 14, 140), ("table3", 4, 20),
+                                  ("door", 4, 20), ("tiny", 2, 8)]:
+        cells = sweep.expand(sweep.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml"))
+        assert (len(cells), sum(len(c.runs) for c in cells)) == (n_cells, n_runs), name
+
+
+def test_vmapped_sweep_equals_separate_runs(swept, tmp_path):
+    out, cell = swept["out"], swept["cells"][1]
+    prepare = point_prepare()
+    for setting in (0, 1):  # one program per setting; seeds share it, as a real single run would
+        runs = [r for r in cell.runs if r.values["noise"] == SPEC["axes"]["setting"][setting]["noise"]]
+        program = prepare(runs[0].cfg)
+        for r in runs:
+            alone = run_lib.run(r.cfg, tmp_path / r.name, progress=False, program=program)
+            assert_same_records(records(out / "cells" / cell.name / r.name), records(tmp_path / r.name))
+            swept_summary = json.loads((out / "cells" / cell.name / r.name / "summary.json").read_text())
+            assert swept_summary["final"] == alone["final"]
+    # The settings really differ between the runs of the cell.
+    finals = {r.name: [x for x in records(out / "cells" / cell.name / r.name) if "critic_loss" in x][-1]["critic_loss"]
+              for r in cell.runs[:2]}
+    assert len(set(finals.values())) == 2
+
+
+def test_memory_split_into_groups(swept):
+    assert "running 2 groups of 2" in swept["log"] and "agent-sacgmm" in swept["log"]
+    s = json.loads((swept["out"] / "cells" / "agent-sacgmm" / swept["cells"][1].runs[0].name / "summary.json").read_text())
+    assert s["group_runs"] == 2
+
+
+def test_interrupted_sweep_resumes_without_redoing_finished_cells(swept):
+    assert swept["first"]["stopped"] and not swept["resumed"]["stopped"]
+    assert swept["resumed"]["skipped"] == 4           # the gmm cell's runs
+    assert [c.agent for c in swept["calls_first"]] == ["gmm", "sacgmm"]
+    assert [c.agent for c in swept["calls_resume"]] == ["sacgmm"]
+    gmm_dir = swept["out"] / "cells" / swept["cells"][0].name
+    assert swept["gmm_mtimes"] == {p: p.stat().st_mtime_ns for p in gmm_dir.rglob("*.json*")}
+    assert "resuming, 4 of 8 runs already done" in swept["log"]
+
+
+def test_tiny_sweep_writes_its_table(swept):
+    md = (swept["out"] / "table.md").read_text()
+    assert "| Model | point |" in md and "| GMM |" in md and "| SAC-GMM |" in md and "(n=4)" in md
+    assert (swept["out"] / "curves.png").stat().st_size > 1000
+    cell = json.loads((swept["out"] / "cells" / "agent-sacgmm" / "summary.json").read_text())
+    assert cell["done"] == cell["of"] == 4
+
+
+def test_changed_spec_in_same_out_dir_is_an_error(swept):
+    spec = dict(SPEC, base={**BASE, "episode_steps": 20})
+    with pytest.raises(ValueError, match="different config; the spec changed"):
+        sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
+
+
+def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path):
+    # One run fewer per cell, so 3 runs are padded to 4 devices.
+    spec = dict(SPEC, exclude=[{"seed": 1, "noise": 0.0}])
+    code = (f"import sys; sys.path.insert(0, {str(TESTS)!r}); import jax; assert jax.device_count() == 4; "
+            f"import test_sweep; test_sweep.run_point_sweep({spec!r}, {str(tmp_path)!r})")
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    compared = 0
+    for cell in swept["cells"]:
+        for r in cell.runs:
+            d = tmp_path / "cells" / cell.name / r.name
+            if r.values["seed"] == 1 and r.values["noise"] == 0.0:
+                assert not d.exists()
+                continue
+            assert json.loads((d / "summary.json").read_text())["devices"] == 4
+            assert_same_records(records(d), records(swept["out"] / "cells" / cell.name / r.name))
+            compared += 1
+    assert compared == 6
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"axes": {"sede": [0, 1]}}, r"unknown axis 'sede': an axis is a config key"),
+    ({"axes": {"seed": []}}, r"axis 'seed' is empty"),
+    ({"axes": {"seed": 3}}, r"axis 'seed' must be a list of values, got 3"),
+    ({"axes": {"seed": [0, "one"]}}, r"axis 'seed': config key 'seed' expects int, got 'one' \(str\)"),
+    ({"axes": {"noise": [0.01, True]}}, r"config key 'noise' expects float, got True"),
+    ({"axes": {"sensor": ["yes"]}}, r"config key 'sensor' expects bool, got 'yes'"),
+    ({"axes": {"seed": [0, 0]}}, r"axis 'seed' repeats a value"),
+    ({"axes": {"m": [{"agent": "sac"}, 3]}}, r"axis 'm' mixes mappings and plain values"),
+    ({"axes": {"m": [{"sac.lr": 1e-3}]}}, r"unknown config key 'sac.lr' in axis 'm'"),
+    ({"axes": {"agent": ["sac"], "m": [{"agent": "gmm"}]}}, r"config key 'agent' is set by two axes"),
+    ({"axes": {"agent": ["ppo"]}}, r"unknown agent 'ppo'"),
+    ({"axes": {"env": ["kitchen"]}}, r"unknown env 'kitchen'; valid envs"),
+    ({"axes": {"noise": [-0.1]}}, r"noise must be >= 0, got -0.1"),
+    ({"axes": {"seed": [0]}, "exclude": [{"seed": 0}]}, r"exclude leaves no runs"),
+    ({"axes": {"seed": [0]}, "exclude": [{"sede": 0}]}, r"unknown config key 'sede' in exclude"),
+    ({"axis": {"seed": [0]}}, r"unknown sweep spec key\(s\) \['axis'\]"),
+    ({"axes": {}}, r"sweep spec needs 'axes'"),
+    ({"table": "table9"}, r"unknown table 'table9'"),
+    ({"base": {"num_envs": "4"}}, r"base: config key 'num_envs' expects int, got '4'"),
+])
+def test_bad_specs_give_clear_errors(change, message):
+    data = {"name": "bad", "axes": {"seed": [0]}, **change}
+    with pytest.raises(ValueError, match=message):
+        sweep.expand(sweep.SweepSpec.from_dict(data))
+
+
+def test_bad_spec_files(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        sweep.SweepSpec.load(tmp_path / "none.yaml")
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(ValueError, match="must hold a mapping"):
+        sweep.SweepSpec.load(tmp_path / "list.yaml")
+
+
+def test_group_size_and_memory_limits():
+    assert memory.group_size(10, per_run=100, per_device=1000, n_devices=1) == 10
+    assert memory.group_size(10, per_run=100, per_device=450, n_devices=1) == 4
+    assert memory.group_size(3, per_run=100, per_device=1000, n_devices=4) == 4    # padded
+    assert memory.group_size(10, per_run=100, per_device=250, n_devices=4) == 8
+    with pytest.raises(ValueError, match="one run needs 1000 B but a device has 999 B usable"):
+        memory.group_size(2, per_run=1000, per_device=999, n_devices=1)
+    assert memory.parse_bytes("8GiB") == 8 * 2**30 and memory.parse_bytes("1e9") == 10**9
+    with pytest.raises(ValueError, match="cannot read a memory size from 'lots'"):
+        memory.parse_bytes("lots")
