@@ -24,9 +24,10 @@ BASE = {"env": "point", "num_envs": 2, "interactions": 8, "window": 4, "updates_
         "buffer_capacity": 256, "chunk_iterations": 1, "eval_every": 4, "eval_episodes": 2,
         "final_eval_episodes": 4, "episode_steps": 16, "image_size": 16,
         "sensor": False, "cache_dir": "", "sac.batch_size": 8, "sac.latent_dim": 4, "sac.hidden": [16, 16]}
-# Two cells (gmm, sacgmm), each 2 seeds x 2 settings of every vmapped kind (noise, SAC hparam, delta scale).
-SPEC = {"name": "point", "table": "table1", "base": BASE,
-        "axes": {"agent": ["gmm", "sacgmm"], "seed": [0, 1],
+# Three cells (gmm, sacgmm, sac with expert demos), each 2 seeds x 2 settings of every vmapped kind
+# (noise, SAC hparam, delta scale).
+SPEC = {"name": "point", "table": "table1", "base": {**BASE, "demo_episodes": 2},
+        "axes": {"agent": ["gmm", "sacgmm", "sac"], "seed": [0, 1],
                  "setting": [{"noise": 0.01, "sac.actor_lr": 3e-4, "delta.mean_scale": 0.01},
                              {"noise": 0.0, "sac.actor_lr": 1e-3, "delta.mean_scale": 0.02}]}}
 TIMING = {"chunk_s", "env_steps_per_s"}
@@ -92,7 +93,7 @@ def assert_same_records(a: list[dict], b: list[dict]) -> None:
 
 def test_spec_splits_vmapped_and_compiled_axes(point):
     cells = sweep.expand(sweep.SweepSpec.from_dict(SPEC))
-    assert [c.name for c in cells] == ["agent-gmm", "agent-sacgmm"]
+    assert [c.name for c in cells] == ["agent-gmm", "agent-sacgmm", "agent-sac"]
     assert [r.name for r in cells[1].runs] == [
         "seed-0__noise-0.01__sac.actor_lr-0.0003__delta.mean_scale-0.01",
         "seed-0__noise-0.0__sac.actor_lr-0.001__delta.mean_scale-0.02",
@@ -111,11 +112,13 @@ def test_every_paper_spec_expands():
         assert (len(cells), sum(len(c.runs) for c in cells)) == (n_cells, n_runs), name
 
 
-def test_vmapped_sweep_equals_separate_runs(swept, tmp_path):
-    out, cell = swept["out"], swept["cells"][1]
+@pytest.mark.parametrize("agent", ["sacgmm", "sac"])
+def test_vmapped_sweep_equals_separate_runs(swept, tmp_path, agent):
+    out = swept["out"]
+    cell = next(c for c in swept["cells"] if c.cfg.agent == agent)
     prepare = point_prepare()
-    for setting in (0, 1):  # one program per setting; seeds share it, as a real single run would
-        runs = [r for r in cell.runs if r.values["noise"] == SPEC["axes"]["setting"][setting]["noise"]]
+    for setting in SPEC["axes"]["setting"]:  # one program per setting; seeds share it, as alone
+        runs = [r for r in cell.runs if r.values["noise"] == setting["noise"]]
         program = prepare(runs[0].cfg)
         for r in runs:
             alone = run_lib.run(r.cfg, tmp_path / r.name, progress=False, program=program)
@@ -123,9 +126,9 @@ def test_vmapped_sweep_equals_separate_runs(swept, tmp_path):
             swept_summary = json.loads((out / "cells" / cell.name / r.name / "summary.json").read_text())
             assert swept_summary["final"] == alone["final"]
     # The settings really differ between the runs of the cell.
-    finals = {r.name: [x for x in records(out / "cells" / cell.name / r.name) if "critic_loss" in x][-1]["critic_loss"]
+    losses = {r.name: [x for x in records(out / "cells" / cell.name / r.name) if "critic_loss" in x][-1]["critic_loss"]
               for r in cell.runs[:2]}
-    assert len(set(finals.values())) == 2
+    assert len(set(losses.values())) == 2
 
 
 def test_memory_split_into_groups(swept):
@@ -138,15 +141,15 @@ def test_interrupted_sweep_resumes_without_redoing_finished_cells(swept):
     assert swept["first"]["stopped"] and not swept["resumed"]["stopped"]
     assert swept["resumed"]["skipped"] == 4           # the gmm cell's runs
     assert [c.agent for c in swept["calls_first"]] == ["gmm", "sacgmm"]
-    assert [c.agent for c in swept["calls_resume"]] == ["sacgmm"]
+    assert [c.agent for c in swept["calls_resume"]] == ["sacgmm", "sac"]
     gmm_dir = swept["out"] / "cells" / swept["cells"][0].name
     assert swept["gmm_mtimes"] == {p: p.stat().st_mtime_ns for p in gmm_dir.rglob("*.json*")}
-    assert "resuming, 4 of 8 runs already done" in swept["log"]
+    assert "resuming, 4 of 12 runs already done" in swept["log"]
 
 
 def test_tiny_sweep_writes_its_table(swept):
     md = (swept["out"] / "table.md").read_text()
-    assert "| Model | point |" in md and "| GMM |" in md and "| SAC-GMM |" in md and "(n=4)" in md
+    assert "| Model | point |" in md and all(f"| {m} |" in md for m in ("GMM", "SAC", "SAC-GMM")) and "(n=4)" in md
     assert (swept["out"] / "curves.png").stat().st_size > 1000
     cell = json.loads((swept["out"] / "cells" / "agent-sacgmm" / "summary.json").read_text())
     assert cell["done"] == cell["of"] == 4
@@ -159,8 +162,8 @@ def test_changed_spec_in_same_out_dir_is_an_error(swept):
 
 
 def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path):
-    # One run fewer per cell, so 3 runs are padded to 4 devices.
-    spec = dict(SPEC, exclude=[{"seed": 1, "noise": 0.0}])
+    # One run fewer per cell, so 3 runs are padded to 4 devices (and no sac cell, to save time).
+    spec = dict(SPEC, exclude=[{"seed": 1, "noise": 0.0}, {"agent": "sac"}])
     code = (f"import sys; sys.path.insert(0, {str(TESTS)!r}); import jax; assert jax.device_count() == 4; "
             f"import test_sweep; test_sweep.run_point_sweep({spec!r}, {str(tmp_path)!r})")
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
@@ -170,7 +173,7 @@ def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path):
     for cell in swept["cells"]:
         for r in cell.runs:
             d = tmp_path / "cells" / cell.name / r.name
-            if r.values["seed"] == 1 and r.values["noise"] == 0.0:
+            if (r.values["seed"] == 1 and r.values["noise"] == 0.0) or r.values["agent"] == "sac":
                 assert not d.exists()
                 continue
             assert json.loads((d / "summary.json").read_text())["devices"] == 4
