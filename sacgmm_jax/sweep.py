@@ -244,7 +244,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
             cfg = resolve({**spec.base, **values})
         except ValueError as e:
             raise ValueError(f"run {values}: {e}") from None
-        if not any(all(_get(cfg, k) == _plain(v) for k, v in e.items()) for e in spec.exclude):
+        if not any(all(config_value(cfg, k) == _plain(v) for k, v in e.items()) for e in spec.exclude):
             runs.append((values, cfg))
     if not runs:
         raise ValueError(f"sweep {spec.name!r}: exclude leaves no runs")
@@ -265,7 +265,8 @@ def expand(spec: SweepSpec) -> list[Cell]:
     return cells
 
 
-def _get(cfg, key: str) -> Any:
+def config_value(cfg, key: str) -> Any:
+    """The value of a dotted key ("sac.actor_lr") in a config."""
     for part in key.split("."):
         cfg = getattr(cfg, part)
     return cfg

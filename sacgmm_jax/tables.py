@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from sacgmm_jax.settings import VMAPPED_KEYS
+from sacgmm_jax.sweep import config_value
 
 MODELS = {"gmm": "GMM", "sac": "SAC", "resgmm": "Res-GMM", "sacgmm": "SAC-GMM"}
 ENVS = {"peg": "Peg Insertion", "lever": "Lever Sliding", "door": "Door Opening"}
@@ -81,14 +82,16 @@ def _entry(runs: list[dict], paper) -> str:
 
 
 def _grid(runs: list[dict], row_of: Callable, col_of: Callable, rows: list, cols: list,
-          row_label: Callable, col_labels: list[str], paper: Callable) -> str:
+          row_label: Callable, col_labels: list[str], paper: Callable, row_head: tuple[str, ...] = ("Model",)) -> str:
+    """Markdown table: a row per `rows` entry (labelled by `row_label`, one string per
+    `row_head` column), a column per `cols` entry present in `runs`."""
     by = defaultdict(list)
     for r in runs:
         by[(row_of(r["cfg"]), col_of(r["cfg"]))].append(r)
     rows = [x for x in rows if any(k[0] == x for k in by)]
     cols_present = [i for i, c in enumerate(cols) if any(k[1] == c for k in by)]
-    head = "| Model | " + " | ".join(col_labels[i] for i in cols_present) + " |"
-    lines = [head, "|" + " --- |" * (len(cols_present) + 1)]
+    head = "| " + " | ".join(list(row_head) + [col_labels[i] for i in cols_present]) + " |"
+    lines = [head, "|" + " --- |" * (len(cols_present) + len(row_head))]
     for row in rows:
         cells = [_entry(by.get((row, cols[i]), []), paper(row, cols[i])) for i in cols_present]
         lines.append(f"| {row_label(row)} | " + " | ".join(cells) + " |")
@@ -127,11 +130,11 @@ def _layout(table: str, runs: list[dict]):
 
         def label(k):
             paper_n = PAPER_TABLE3.get(k[:2], ("?",))[0]
-            return f"{MODELS.get(k[0], k[0])} \\| {k[1]} \\| {k[2]} (paper {paper_n})"
+            return f"{MODELS.get(k[0], k[0])} | {k[1]} | {k[2]} (paper {paper_n})"
 
         md = _grid(runs, lambda c: (c.agent, c.reward, c.interactions), lambda c: c.env, keys, envs, label,
-                   [ENVS.get(e, e) for e in envs], lambda k, e: PAPER_TABLE3.get(k[:2], (None, {}))[1].get(e))
-        md = md.replace("| Model |", "| Model \\| reward \\| interactions |", 1)
+                   [ENVS.get(e, e) for e in envs], lambda k, e: PAPER_TABLE3.get(k[:2], (None, {}))[1].get(e),
+                   row_head=("Model", "Reward", "Interactions"))
         return md, lambda c: ENVS.get(c.env, c.env), lambda c: f"{model(c)}, {c.reward}, {c.interactions}"
     # plain: one row per (cell, vmapped setting other than the seed)
     by = defaultdict(list)
@@ -142,7 +145,12 @@ def _layout(table: str, runs: list[dict]):
     for (cell, setting), rs in by.items():
         base = np.mean([r["summary"]["base_gmm"]["success"] for r in rs])
         lines.append(f"| {cell} | {setting} | {_stats(rs)} | {100 * base:.0f}% |")
-    return "\n".join(lines), lambda c: c.env, model
+    varied = sorted({k for r in runs for k in r["summary"]["values"] if k in VMAPPED_KEYS and k != "seed"})
+
+    def line(c):  # one curve per model and vmapped setting
+        return ", ".join([model(c)] + [f"{k} {config_value(c, k)}" for k in varied])
+
+    return "\n".join(lines), lambda c: c.env, line
 
 
 def _run_list(runs: list[dict]) -> str:
@@ -166,6 +174,7 @@ def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Calla
     import matplotlib.pyplot as plt
 
     panels = list(dict.fromkeys(panel_of(r["cfg"]) for r in runs))
+    colors = {label: f"C{i % 10}" for i, label in enumerate(dict.fromkeys(line_of(r["cfg"]) for r in runs))}
     ncol = min(len(panels), 4)
     nrow = -(-len(panels) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False, sharey=True)
@@ -175,10 +184,11 @@ def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Calla
             if panel_of(r["cfg"]) == panel:
                 lines[line_of(r["cfg"])].append(r)
         for label, rs in lines.items():
+            color = colors[label]
             if not any(r["curve"] for r in rs):
                 ok = [r["summary"]["final"]["success"] for r in rs if r["summary"]["final"]]
                 if ok:
-                    ax.axhline(np.mean(ok), ls="--", color="gray", label=f"{label} (n={len(ok)})")
+                    ax.axhline(np.mean(ok), ls="--", color=color, label=f"{label} (n={len(ok)})")
                 continue
             xs = sorted({d for r in rs for d, _ in r["curve"]})
             ys = np.full((len(rs), len(xs)), np.nan)
@@ -186,8 +196,8 @@ def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Calla
                 for d, s in r["curve"]:
                     ys[i, xs.index(d)] = s
             mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
-            (line,) = ax.plot(xs, mean, marker=".", label=f"{label} (n={len(rs)})")
-            ax.fill_between(xs, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+            ax.plot(xs, mean, marker=".", color=color, label=f"{label} (n={len(rs)})")
+            ax.fill_between(xs, mean - std, mean + std, color=color, alpha=0.2)
         ax.set_title(panel, fontsize=9)
         ax.set_xlabel("interactions (decisions)")
         ax.set_ylim(-0.02, 1.02)

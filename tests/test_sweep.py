@@ -227,3 +227,29 @@ def test_group_size_and_memory_limits():
     assert memory.parse_bytes("8GiB") == 8 * 2**30 and memory.parse_bytes("1e9") == 10**9
     with pytest.raises(ValueError, match="cannot read a memory size from 'lots'"):
         memory.parse_bytes("lots")
+
+
+@pytest.mark.parametrize("name", ["table2", "table3", "door"])
+def test_paper_layouts_render(name, tmp_path):
+    from sacgmm_jax import tables
+
+    spec = sweep.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml")
+    cells = sweep.expand(spec)
+    rng = np.random.default_rng(0)
+    runs = [{"cell": c.name, "run": r.name, "cfg": r.cfg, "curve": [(512, rng.uniform()), (1024, rng.uniform())],
+             "summary": {"final": {"success": 0.5}, "values": r.values, "base_gmm": {"success": 0.2}}}
+            for c in cells for r in c.runs]
+    md, panel_of, line_of = tables._layout(spec.table, runs)
+    lines = md.splitlines()
+    assert all(line.count("|") == lines[0].count("|") for line in lines), md
+    if name == "table2":
+        assert "Peg Insertion, with noise, with tactile" in lines[0] and "Lever Sliding, no noise, no depth" in lines[0]
+        gmm = next(line for line in lines if line.startswith("| GMM |"))
+        assert gmm.count("x [paper x]") == 4 and "[paper 20%]" in gmm and "[paper 39%]" in gmm
+        assert "50 ± 0% (n=5) [paper 86%]" in next(line for line in lines if line.startswith("| SAC-GMM |"))
+    if name == "table3":
+        assert "| SAC | dense | 61440 (paper 60K) |" in md and "[paper 30%]" in md and "[paper 81%]" in md
+    if name == "door":
+        assert "Door Opening" in lines[0] and "[paper 90%]" in md
+    tables.plot_curves(runs, tmp_path / "c.png", panel_of, line_of, name)
+    assert (tmp_path / "c.png").stat().st_size > 1000
