@@ -130,8 +130,9 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
     base_cond = skill_lib.condition(skill.gmm)
     n = cfg.num_envs
     # XLA:CPU runs convolutions inside a scan ~50x slower than unrolled (BENCHMARKS.md): on the
-    # CPU, unroll the loops that hold the image encoder (more compile time, far less run time).
-    cpu_unroll = with_image and jax.default_backend() == "cpu"
+    # CPU, unroll the loops that hold a strided-conv encoder (the default patch encoder is
+    # matrix products only and needs no unrolling).
+    cpu_unroll = with_image and not cfg.sac.encoder_patches and jax.default_backend() == "cpu"
 
     def obs_of(s):
         return agents.sac_obs(env, s, with_image)

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# One device call: the GPU figures of BENCHMARKS.md. Run from the repo root on the GPU image
+# after installing the wheels (README, "GPU"); results go to ${OUT:-bench/results}/gpu/.
+set -u
+out=${OUT:-bench/results}/gpu; mkdir -p "$out"
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/device.txt"
+run() { echo "== $*"; timeout "${STEP_TIMEOUT:-240}" "$@" 2>&1 | grep -v -i warp | tail -n 14; }
+run python bench/gmr_bench.py --max-queries 1e8 --gmr-max 1e5 --out "$out/gmr_bench_gpu.json"
+run python bench/camera_bench.py --batch 64 --json "$out/camera_bench_gpu.json"
+run python bench/sac_updates.py --seeds 1 8 64 --modes state image --n-updates 20 --out "$out/sac_updates_gpu.json"
+run python bench/env_bench.py --env peg --batch 1,64,1024,4096,16384 --json "$out/env_bench_peg_gpu.json"
+for e in lever door; do run python bench/env_bench.py --env $e --batch 64,1024,4096 --json "$out/env_bench_${e}_gpu.json"; done
