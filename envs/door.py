@@ -4,11 +4,18 @@ Scene `assets/door.xml`: a door panel on a hinge (range 0..1.5 rad) with a closi
 (`stiffness`, `springref` 0) and damping, so a released door swings shut. The door opens away from
 the robot (+y), so the demonstrated path runs one way from the start through the handle to the open
 door; a pulled door would reverse the approach, which a first-order DS xdot = f(x) cannot represent.
-The handle is a vertical capsule post on a standoff. The gripper starts level with it, its fingers
-close across the approach, so the post enters the open mouth horizontally (no descent for a GMM to
-cut short), and the beam breaks only once the post rests on the stop at the back of the mouth, so
-the grasp, and hence the TCP-to-door relation, is the same in demos and in rollouts. The sensor is
-an eye-in-hand RGB camera (`wrist_cam`) rendered by ray casting with the geoms' colours and Lambert shading.
+The handle is a short vertical capsule post (a knob) on a standoff. The gripper starts level with
+it, its fingers close across the approach, so the post enters the open mouth horizontally (no
+descent for a GMM to cut short), and the beam breaks only once the post rests on the stop at the
+back of the mouth, so the grasp, and hence the TCP-to-door relation, is the same in demos and in
+rollouts. The sensor is an eye-in-hand RGB camera (`wrist_cam`) rendered by ray casting with the
+geoms' colours and Lambert shading.
+
+Tolerances: the mouth is only a little wider than the post and the post is short, so the grasp
+needs the TCP within about 5 mm of the handle in x and 4 mm in z (`assets/door.xml`); the
+1 cm observed-target noise then usually misses it. A missed grasp still pokes a push door open
+(a pad's front or the stop pushes the handle), so success is the door open *and* the handle
+grasped (`step`).
 """
 from __future__ import annotations
 
@@ -39,8 +46,10 @@ class DoorConfig(HandleTaskConfig):
     door_stiffness: float = 0.25     # closing spring (N m / rad) towards angle 0
     door_damping: float = 0.13       # hinge damping (N m s / rad)
     arc_lead: float = 0.35           # expert: aim this far (rad) ahead along the door's arc
-    approach_height: float = 0.0     # expert: start level with the handle, enter it horizontally
+    approach_height: float = 0.0     # unused: the door's expert enters the handle horizontally (expert_action)
+    grip_close: float = 0.01         # finger travel to fully closed (the mouth is 2 cm wide)
     seat_depth: float = 0.01         # expert: aim this far (m) beyond the handle so the post seats on the stop
+    lateral_gain: float = 10.0       # expert: x and z gain over expert_gain, so it lines up long before the pads
 
     def validate(self) -> None:
         super().validate()
@@ -52,6 +61,8 @@ class DoorConfig(HandleTaskConfig):
             )
         if self.seat_depth < 0:
             raise ValueError(f"seat_depth must be >= 0, got {self.seat_depth}")
+        if self.lateral_gain < 1:
+            raise ValueError(f"lateral_gain must be >= 1, got {self.lateral_gain}")
 
 
 class DoorEnv(HandleTaskEnv):
@@ -82,10 +93,40 @@ class DoorEnv(HandleTaskEnv):
         m = self.mj_model  # both positions are in the door body's frame, which is not rotated
         return (m.jnt_pos[m.joint("hinge").id] - m.site_pos[m.site("handle").id])[0:2]
 
+    def step(self, state: State, action: jax.Array) -> State:
+        """`HandleTaskEnv.step`, but only a door opened by its grasped handle succeeds.
+
+        A push door also swings open when a pad's front or the stop merely pokes the handle (a
+        near miss of the mouth): that would make the task blind to the aim, so it does not count.
+        """
+        out = super().step(state, action)
+        opened = out.metrics["success"] > 0.5            # past the angle and stable
+        unstable = out.terminated & ~opened
+        grasped = out.info["grasped"]
+        success = opened & grasped
+        terminated = success | unstable
+        return out.replace(
+            reward=jnp.where(unstable, 0.0, self._reward(out.data, out.info, success)),
+            terminated=terminated,
+            truncated=(out.info["step"] >= self.config.episode_steps) & ~terminated,
+            metrics=self._metrics(out.data, grasped, success),
+        )
+
     def expert_action(self, state: State, target: jax.Array) -> jax.Array:
-        # the beam breaks only once the post rests on the stop, which a P controller aimed at the
-        # post itself would reach only asymptotically: aim through it
-        return super().expert_action(state, target + jnp.array([0.0, self.config.seat_depth, 0.0]))
+        """Straight in: line up in x and z faster than closing in along y, then follow the arc.
+
+        The mouth is only a little wider than the post, so a diagonal approach would put a pad's
+        front on the post. The beam breaks only once the post rests on the stop, which a P
+        controller aimed at the post itself would reach only asymptotically: aim through it.
+        """
+        cfg = self.config
+        pos = state.data.qpos[0:3]
+        seat = target + jnp.array([0.0, cfg.seat_depth, 0.0])
+        pull = state.info["grasped"]
+        goal = jnp.where(pull, self.expert_pull(pos, target), seat)
+        gain = cfg.expert_gain * jnp.where(pull, jnp.ones(3), jnp.array([cfg.lateral_gain, 1.0, cfg.lateral_gain]))
+        velocity = gain * (goal - pos)
+        return velocity * jnp.minimum(1.0, cfg.max_speed / jnp.maximum(jnp.max(jnp.abs(velocity)), 1e-9))
 
     def expert_pull(self, pos: jax.Array, target: jax.Array) -> jax.Array:
         # follow the arc the handle would take around the hinge estimated from the target

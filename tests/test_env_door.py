@@ -1,4 +1,4 @@
-"""Door env: builds in C and MJX, deterministic, expert succeeds, spring closes it, RGB sees the handle."""
+"""Door env: builds in C and MJX, deterministic, expert succeeds (and misses 1 cm off), only a grasped door succeeds, spring closes it, RGB sees the handle."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -21,6 +21,8 @@ def test_registered_and_config_errors():
         DoorEnv(door_stiffness=-1.0)
     with pytest.raises(ValueError, match="seat_depth"):
         DoorEnv(seat_depth=-0.01)
+    with pytest.raises(ValueError, match="lateral_gain"):
+        DoorEnv(lateral_gain=0.5)
     with pytest.raises(ValueError, match="unknown config key"):
         DoorEnv(hinge_radius=0.2)
 
@@ -59,6 +61,36 @@ def test_expert_two_cm_short_fails(door):
     succeeded, progress, grasped = checks.run_expert(door, 20, np.array([0.0, -0.02, 0.0]), 120)
     assert not succeeded.any() and not grasped.any()
     assert np.all(progress < 0.02), progress
+
+
+@pytest.mark.parametrize("axis", [0, 2])
+def test_expert_one_cm_off_misses_the_grasp(door, axis):
+    # the mouth and the short post leave ~5 mm in x and ~4 mm in z: a 1 cm aim error (the target
+    # noise) puts a pad's front or the stop on the handle instead, which pokes the door ajar ungrasped
+    for sign in (1.0, -1.0):
+        offset = np.zeros(3)
+        offset[axis] = 0.01 * sign
+        succeeded, progress, grasped = checks.run_expert(door, 22, offset, 150)
+        assert not succeeded.any() and not grasped.any(), (offset, progress)
+    # while 3 mm off still grasps and opens it
+    offset = np.zeros(3)
+    offset[axis] = 0.003
+    succeeded, _, grasped = checks.run_expert(door, 22, offset, 150)
+    assert succeeded.all() and grasped.all()
+
+
+def test_success_needs_the_grasp(door):
+    # a door pushed open by a poke (no grasp) is not a success; the same door held by its handle is
+    state = door.reset(checks.keys(23))
+    adr = door.env.progress_adr
+    state = state.replace(data=state.data.replace(qpos=state.data.qpos.at[:, adr].set(1.0)))
+    for held in (False, True):
+        info = {**state.info, "grasped": jnp.full(checks.BATCH, held)}
+        out = door.step(state.replace(info=info), jnp.zeros((checks.BATCH, 3)))
+        assert np.all(np.asarray(out.metrics["progress"]) > door.env.config.success_angle)
+        assert np.all(np.asarray(out.metrics["success"]) == float(held))
+        assert np.all(np.asarray(out.terminated) == held) and not np.asarray(out.truncated).any()
+        assert np.all((np.asarray(out.reward) > 0) == held)
 
 
 def test_opening_arc_continues_the_approach(door):
