@@ -50,8 +50,11 @@ def make_spec(name: str, window: int, delta: adapt.DeltaConfig, residual_scale: 
 
 
 def sac_obs(env: MjxEnv, state: State, with_image: bool) -> dict[str, jax.Array]:
-    """What SAC sees: the pose relative to the observed target, and the sensor image."""
-    obs = {"state": state.obs["pose"] - state.obs["target"]}
+    """What SAC sees: the pose relative to the observed target (as the original code), the pose
+    itself (the paper's robot pose: with it, a sensor that sees the true object can reveal the
+    target's observation error), and the sensor image."""
+    pose = state.obs["pose"]
+    obs = {"state": jnp.concatenate([pose - state.obs["target"], pose])}
     if with_image:
         obs["image"] = env.sensor_image(state)
     return obs

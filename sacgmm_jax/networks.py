@@ -28,17 +28,20 @@ def activation(name: str) -> Callable[[jax.Array], jax.Array]:
 
 
 class Mlp(nn.Module):
-    """Dense layers of widths `hidden`, then a linear layer of width `out_dim`."""
+    """Dense layers of widths `hidden` (each optionally LayerNorm-ed before its activation), then a
+    linear layer of width `out_dim`."""
 
     hidden: Sequence[int]
     out_dim: int
     activation: str = "relu"
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = activation(self.activation)
         for width in self.hidden:
-            x = act(nn.Dense(width)(x))
+            x = nn.Dense(width)(x)
+            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
         return nn.Dense(self.out_dim)(x)
 
 
@@ -66,11 +69,14 @@ class TwinCritic(nn.Module):
     """`n_critics` independent Q networks: (state (..., S), action (..., A)) -> (n_critics, ...).
 
     The copies are one vmapped module (stacked parameters), so both run as one batched matmul.
+    layer_norm bounds the critic's extrapolation to unseen actions (as in RLPD, Ball et al. 2023):
+    with sparse rewards and few data, plain critics ran far above the largest possible return.
     """
 
     hidden: Sequence[int] = (256, 256)
     activation: str = "relu"
     n_critics: int = 2
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, state: jax.Array, action: jax.Array) -> jax.Array:
@@ -82,7 +88,7 @@ class TwinCritic(nn.Module):
             out_axes=0,
             axis_size=self.n_critics,
         )
-        q = ensemble(self.hidden, 1, self.activation)(jnp.concatenate([state, action], axis=-1))
+        q = ensemble(self.hidden, 1, self.activation, self.layer_norm)(jnp.concatenate([state, action], axis=-1))
         return q[..., 0]
 
 

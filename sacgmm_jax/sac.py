@@ -48,6 +48,7 @@ class SacConfig:
 
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
+    critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (networks.TwinCritic)
     log_std_min: float = -20.0
     log_std_max: float = 2.0
     batch_size: int = 256
@@ -161,7 +162,7 @@ class Networks(NamedTuple):
 def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, int, int] | None) -> Networks:
     """The flax modules for these sizes (no parameters)."""
     actor = GaussianActor(action_dim, config.hidden, config.activation, config.log_std_min, config.log_std_max)
-    critic = TwinCritic(config.hidden, config.activation)
+    critic = TwinCritic(config.hidden, config.activation, layer_norm=config.critic_layer_norm)
     if image_shape is None:
         return Networks(actor, critic, None, None)
     encoder = Encoder(config.latent_dim, config.encoder_features, config.encoder_patches)

@@ -49,7 +49,13 @@ class TrainConfig:
     reward_scale: float = 100.0    # stored reward = scale x env reward (the original code: 100 x success)
     episode_steps: int = 300
     image_size: int = 64
-    sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256)
+    # The same SAC for every agent. Departures from the paper's settings, measured on the lever
+    # (notes in BENCHMARKS.md): a LayerNorm critic (plain critics ran to Q ~ 7x the largest
+    # possible return with sparse reward), init_alpha 0.1 (from 1.0 the entropy bonus of a 39-D
+    # action outweighed the reward for the whole budget), and an autoencoder rate of 1e-3 as in
+    # RAE (at the paper's 3e-5 the reconstruction had not started to fall after 1024 updates).
+    sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256, init_alpha=0.1, ae_lr=1e-3,
+                                       critic_layer_norm=True)
     delta: adapt.DeltaConfig = adapt.DeltaConfig()
     skill: skill_lib.SkillConfig = skill_lib.SkillConfig()
     cache_dir: str = "runs/cache"

@@ -58,7 +58,8 @@ def test_bad_layers_raise():
 
 @pytest.fixture(scope="module")
 def small_ae():
-    return ae.init_autoencoder(jax.random.key(0), (1, 32, 32), latent_dim=8, features=(16, 32), learning_rate=1e-3)
+    return ae.init_autoencoder(jax.random.key(0), (1, 32, 32), latent_dim=8, features=(16, 32), learning_rate=1e-3,
+                               patches=(4, 2))
 
 
 def test_loss_is_mse_plus_latent_penalty(small_ae):

@@ -124,6 +124,24 @@ def _run(key, buffer, train_steps):
     return train_steps(state, buffer, jax.random.fold_in(key, 1))
 
 
+def test_layer_norm_critic_stays_bounded_far_from_the_data():
+    """A LayerNorm critic's Q is bounded however far the input lies (what keeps it from running
+    away on unseen actions); a plain critic's grows with the input. Copies stay independent."""
+    from sacgmm_jax.networks import TwinCritic
+
+    s, a = jax.random.normal(jax.random.key(0), (5, 4)), jax.random.normal(jax.random.key(1), (5, 2))
+    for layer_norm in (True, False):
+        critic = TwinCritic(hidden=(32, 32), layer_norm=layer_norm)
+        params = critic.init(jax.random.key(2), s, a)
+        near = np.abs(np.asarray(critic.apply(params, s, a)))
+        far = np.abs(np.asarray(critic.apply(params, 1e4 * s, 1e4 * a)))
+        assert near.shape == (2, 5) and not np.allclose(near[0], near[1])
+        if layer_norm:
+            assert far.max() < 10 * near.max() + 10
+        else:
+            assert far.max() > 100 * near.max()
+
+
 def test_same_seed_same_parameters(filled_buffer, train_steps):
     (s1, m1), (s2, _) = _run(jax.random.key(3), filled_buffer, train_steps), _run(jax.random.key(3), filled_buffer, train_steps)
     jax.tree.map(np.testing.assert_array_equal, s1.params, s2.params)

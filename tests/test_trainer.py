@@ -42,13 +42,23 @@ def skill():
     return linear_skill()
 
 
+@pytest.fixture(scope="module")
+def lever_program(skill):
+    cfg = tiny_cfg("lever", "sacgmm", interactions=8)
+    return trainer.build(cfg, envs.make("lever", **cfg.env_overrides()), skill)
+
+
 # SAC-GMM with its sensor on every env; the per-step baselines sensor-free, so each case costs
 # one compile of the env step with (or without) the image encoder, not both.
 @pytest.mark.parametrize("env_name", ["peg", "lever", "door"])
 @pytest.mark.parametrize("agent", ["sacgmm", "resgmm", "sac"])
-def test_one_training_chunk_runs(env_name, agent, skill):
+def test_one_training_chunk_runs(env_name, agent, skill, request):
     cfg = tiny_cfg(env_name, agent, sensor=agent == "sacgmm")
-    program = trainer.build(cfg, envs.make(env_name, **cfg.env_overrides()), skill)
+    if (env_name, agent) == ("lever", "sacgmm"):  # the same config as lever_program: share its compiles
+        program = request.getfixturevalue("lever_program")
+        assert program.cfg == cfg
+    else:
+        program = trainer.build(cfg, envs.make(env_name, **cfg.env_overrides()), skill)
     ts = program.init(jax.random.key(0))
     if program.add_demos is not None:
         ts = program.add_demos(ts, jax.random.key(1))
@@ -67,12 +77,6 @@ def test_gmm_agent_only_evaluates(skill, tmp_path):
     summary = run_lib.run(cfg, tmp_path, progress=False,
                           program=trainer.build(cfg, envs.make("lever", **cfg.env_overrides()), skill))
     assert summary["interactions"] == 0 and summary["final"]["trials"] == cfg.final_eval_episodes
-
-
-@pytest.fixture(scope="module")
-def lever_program(skill):
-    cfg = tiny_cfg("lever", "sacgmm", interactions=8)
-    return trainer.build(cfg, envs.make("lever", **cfg.env_overrides()), skill)
 
 
 def _records(path):
