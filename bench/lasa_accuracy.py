@@ -4,7 +4,9 @@
 5-7 test (0-based 0-3 / 4-6). Reported per shape and averaged, on the test demos at their
 full rate, in the data's units (mm, mm/s):
   * test velocity RMSE   sqrt(mean_t |f(x_t) - xdot_t|^2)
-  * test mean error norm mean_t |f(x_t) - xdot_t|  (the "RMSE" of some DS papers)
+  * test mean error norm mean_t |f(x_t) - xdot_t|
+  * test LPV-DS RMSE     mean_t sqrt(mean_i (f(x_t) - xdot_t)_i^2): the measure of the ds-opt
+                         evaluation scripts behind the published numbers (mean error norm / sqrt 2)
   * e_dot                the SEDS paper's velocity error (direction + relative speed)
   * DTW                  mean DTW distance (mm, summed over the path) between each test demo
                          and the rollout from its first point (Euler, the demo's dt, length)
@@ -51,14 +53,15 @@ def _fit(demos_list, k, args, seed):
 
 
 def _errors(models, demos_list):
-    """(rmse (B,), mean error norm (B,), e_dot (B,)) of batched models on batched demos."""
+    """(rmse, mean error norm, e_dot, LPV-DS rmse), each (B,), of batched models on batched demos."""
     x, v, m = (jnp.asarray(a) for a in _stack(demos_list))
     pred = jax.jit(jax.vmap(lambda mdl, xs: jax.vmap(lambda z: seds.velocity(mdl, z))(xs)))(models, x.astype(
         models.a.dtype))
     rmse = jax.vmap(ds_metrics.velocity_rmse)(pred, v, m)
     norm = jnp.sum(jnp.where(m, jnp.linalg.norm(pred - v, axis=-1), 0.0), axis=-1) / jnp.sum(m, axis=-1)
     e_dot = jax.vmap(ds_metrics.seds_velocity_error)(pred, v, m)
-    return np.asarray(rmse), np.asarray(norm), np.asarray(e_dot)
+    lpv = jax.vmap(ds_metrics.lpvds_rmse)(pred, v, m)
+    return np.asarray(rmse), np.asarray(norm), np.asarray(e_dot), np.asarray(lpv)
 
 
 def _knn_rmse(train, test, k=10):
@@ -120,11 +123,13 @@ def main():
         k = int(best_k[i])
         models, info = fits[k]
         model = jax.tree.map(lambda a: a[i], models)
-        rmse, norm, e_dot = (float(a[0]) for a in _errors(jax.tree.map(lambda a: a[None], model), [test[i]]))
-        train_rmse = float(_errors(jax.tree.map(lambda a: a[None], model), [train[i]])[0][0])
+        rmse, norm, e_dot, lpv = (float(a[0]) for a in _errors(jax.tree.map(lambda a: a[None], model), [test[i]]))
+        train_err = _errors(jax.tree.map(lambda a: a[None], model), [train[i]])
+        train_rmse, train_lpv = float(train_err[0][0]), float(train_err[3][0])
         report = stability.check_stability(model, key=jax.random.key(i))
         rows.append({
             "shape": name, "k": k, "test_rmse": rmse, "test_mean_error_norm": norm, "train_rmse": train_rmse,
+            "test_lpvds_rmse": lpv, "train_lpvds_rmse": train_lpv,
             "e_dot": e_dot, "dtw_mm": _dtw(model, test[i], args.dtw_subsample), "stable": report.stable,
             "max_sym_eig": float(report.max_sym_eig.max()), "lbfgs_iters": int(info.n_iter[i]),
             "knn_test_rmse": _knn_rmse(train[i], test[i]),
@@ -135,11 +140,13 @@ def main():
               f"{'stable' if report.stable else 'NOT STABLE'} (max eig {r['max_sym_eig']:.3f})", flush=True)
 
     mean = {key: float(np.mean([r[key] for r in rows])) for key in
-            ("test_rmse", "test_mean_error_norm", "train_rmse", "e_dot", "dtw_mm", "knn_test_rmse")}
+            ("test_rmse", "test_mean_error_norm", "train_rmse", "test_lpvds_rmse", "train_lpvds_rmse", "e_dot",
+             "dtw_mm", "knn_test_rmse")}
     all_stable = all(r["stable"] for r in rows)
     print(f"mean over {len(rows)} shapes: test RMSE {mean['test_rmse']:.2f} mm/s, mean |err| "
           f"{mean['test_mean_error_norm']:.2f} mm/s, train RMSE {mean['train_rmse']:.2f}, e_dot {mean['e_dot']:.3f}, "
-          f"DTW {mean['dtw_mm']:.0f} mm; kNN floor {mean['knn_test_rmse']:.2f}; all stable: {all_stable}")
+          f"DTW {mean['dtw_mm']:.0f} mm; LPV-DS measure: test {mean['test_lpvds_rmse']:.2f}, train "
+          f"{mean['train_lpvds_rmse']:.2f} mm/s; kNN floor {mean['knn_test_rmse']:.2f}; all stable: {all_stable}")
     print(f"published (their protocol): {PUBLISHED}; total {time.perf_counter() - t_start:.0f} s")
     if args.out:
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)

@@ -1,6 +1,10 @@
 """Accuracy measures of a dynamical system against demonstrations.
 
 velocity_rmse:      sqrt(mean_t |f(x_t) - xdot_t|^2), in the data's velocity units.
+lpvds_rmse:         mean_t sqrt(mean_i (f(x_t) - xdot_t)_i^2): the "RMSE" of the LPV-DS
+                    evaluation scripts (ds-opt), the per-point RMS over dimensions averaged over
+                    points; in d dims it is the mean error norm / sqrt(d). LASA results published
+                    with that code (SEDS 6.34, LPV-DS 5.19 mm/s) use this measure.
 seds_velocity_error: the e measure of Khansari-Zadeh & Billard (2011), mixing direction
                     error and relative speed error (dimensionless; 0 is perfect).
 dtw_distance:       dynamic-time-warping distance between a reproduced and a demonstrated
@@ -21,6 +25,11 @@ def _masked_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
 def velocity_rmse(pred: jax.Array, true: jax.Array, mask: jax.Array) -> jax.Array:
     """pred, true (N, d), mask (N,) -> () root-mean-square of the error norm."""
     return jnp.sqrt(_masked_mean(jnp.sum((pred - true) ** 2, axis=-1), mask))
+
+
+def lpvds_rmse(pred: jax.Array, true: jax.Array, mask: jax.Array) -> jax.Array:
+    """pred, true (N, d), mask (N,) -> () mean over points of the RMS over dimensions."""
+    return _masked_mean(jnp.sqrt(jnp.mean((pred - true) ** 2, axis=-1)), mask)
 
 
 def seds_velocity_error(pred, true, mask, *, r: float = 0.6, q: float = 0.4, speed_floor=None):

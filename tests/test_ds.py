@@ -70,6 +70,8 @@ def test_velocity_rmse_and_seds_error_closed_form():
     pred = jnp.array([[1.0, 1.0], [0.0, 2.0], [0.0, 0.0]])
     mask = jnp.array([True, True, False])
     np.testing.assert_allclose(ds_metrics.velocity_rmse(pred, true, mask), np.sqrt(0.5), rtol=1e-6)
+    # Per-point RMS over the 2 dims: point 0 sqrt(1/2), point 1 zero; mean over the 2 points.
+    np.testing.assert_allclose(ds_metrics.lpvds_rmse(pred, true, mask), np.sqrt(0.5) / 2, rtol=1e-6)
     # Point 0: cos = 1/sqrt(2), relative squared error 1; point 1 exact.
     e0 = np.sqrt(0.6 * (1 - 1 / np.sqrt(2)) ** 2 + 0.4 * 1.0 / (1.0 + 0.01))
     np.testing.assert_allclose(ds_metrics.seds_velocity_error(pred, true, mask, speed_floor=0.1), e0 / 2, rtol=1e-4)
