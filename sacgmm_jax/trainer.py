@@ -120,7 +120,7 @@ class Program:
 
 
 def _reset(env: MjxEnv, key: jax.Array, settings: RunSettings | None) -> State:
-    return env.reset(key) if settings is None else env.reset(key, target_noise=settings.noise)
+    return env.reset(key, target_noise=None if settings is None else settings.noise)
 
 
 def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array, settings: RunSettings | None) -> State:
@@ -251,8 +251,9 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
                 v = jax.vmap(env.expert_action)(s, target)
                 a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
                 s2, info = step_all(s, a, ts.settings)
-                t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"], next_obs=jax.vmap(obs_of)(s2),
-                                      terminated=s2.terminated, truncated=s2.truncated)
+                t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"],
+                                      next_obs=jax.vmap(obs_of)(s2), terminated=s2.terminated,
+                                      truncated=s2.truncated)
                 return (s2, done | s2.done), (t, ~done)
 
             init = (env_state, jnp.zeros(cfg.demo_episodes, bool))

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 import envs
-from sacgmm_jax import gmm as gmm_lib
+from point_env import linear_skill
 from sacgmm_jax import run as run_lib
 from sacgmm_jax import sac, trainer
-from sacgmm_jax import skill as skill_lib
 
 TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4))
 
@@ -21,20 +20,6 @@ def tiny_cfg(env, agent, **kw):
                 demo_episodes=2, sac=TINY_SAC, cache_dir="")
     base.update(kw)
     return trainer.TrainConfig(**base)
-
-
-def linear_skill(dim=3, k=3, rate=2.0):
-    """A stable skill xdot = -rate x as a joint (x, xdot) mixture (no SEDS fit needed)."""
-    rng = np.random.default_rng(0)
-    a = -rate * np.eye(dim)
-    means, covs = [], []
-    for _ in range(k):
-        mu = rng.normal(scale=0.05, size=dim)
-        s = np.diag(rng.uniform(0.01, 0.03, size=dim) ** 2)
-        means.append(np.concatenate([mu, a @ mu]))
-        covs.append(np.block([[s, s @ a.T], [a @ s, a @ s @ a.T + 1e-6 * np.eye(dim)]]))
-    g = gmm_lib.from_arrays(np.full(k, 1.0 / k), np.stack(means), np.stack(covs))
-    return skill_lib.Skill(gmm=g, goal_offset=jax.numpy.zeros(dim))
 
 
 @pytest.fixture(scope="module")
