@@ -95,11 +95,23 @@ def save_gif(frames: np.ndarray, path: str | Path, fps: float = 30.0) -> Path:
     return path
 
 
-def save_mp4(frames: np.ndarray, path: str | Path, fps: float = 30.0) -> Path:
-    """Write frames (T, H, W, 3) uint8 as H.264 MP4 through the `ffmpeg` binary."""
+def ffmpeg_binary() -> str:
+    """The `ffmpeg` on PATH, else the one bundled with imageio-ffmpeg (`pip install
+    sacgmm-jax[video]`), else a RuntimeError saying how to get one."""
     ffmpeg = shutil.which("ffmpeg")
-    if ffmpeg is None:
-        raise RuntimeError("no MP4 encoder: the `ffmpeg` binary is not on PATH; use save_gif")
+    if ffmpeg is not None:
+        return ffmpeg
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise RuntimeError("no MP4 encoder: no `ffmpeg` on PATH and imageio-ffmpeg is not installed "
+                           "(pip install 'sacgmm-jax[video]'); or use save_gif") from None
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def save_mp4(frames: np.ndarray, path: str | Path, fps: float = 30.0) -> Path:
+    """Write frames (T, H, W, 3) uint8 as H.264 MP4 through ffmpeg (`ffmpeg_binary`)."""
+    ffmpeg = ffmpeg_binary()
     frames = np.asarray(frames, dtype=np.uint8)
     t, h, w, _ = frames.shape
     path = Path(path)

@@ -69,7 +69,7 @@ def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, st
              action: jax.Array, scales=None) -> tuple[State, dict[str, jax.Array]]:
     """Run one decision of one env. action: (spec.action_dim,) in [-1, 1] (ignored by gmm).
 
-    scales: optional traced (prior, mean, cov) delta scales for sacgmm (see `adapt.apply_delta`).
+    scales: optional traced (prior, mean, cov, attractor) delta scales for sacgmm (see `adapt.apply_delta`).
     Steps stop counting once the episode ends inside a window; the state is frozen there.
     Returns the state after the decision and {reward (summed), steps, success}.
     """

@@ -13,7 +13,7 @@ from flax import struct
 
 from sacgmm_jax import sac
 
-DELTA_SCALES = ("prior_scale", "mean_scale", "cov_scale")
+DELTA_SCALES = ("prior_scale", "mean_scale", "cov_scale", "attractor_scale")
 
 # Config keys whose values may differ between the runs of one vmapped program.
 VMAPPED_KEYS = ("seed", "noise", *(f"sac.{k}" for k in sac.HPARAM_NAMES), *(f"delta.{k}" for k in DELTA_SCALES))
@@ -22,11 +22,11 @@ VMAPPED_KEYS = ("seed", "noise", *(f"sac.{k}" for k in sac.HPARAM_NAMES), *(f"de
 @struct.dataclass
 class RunSettings:
     """noise: () observed-target noise std (m); hparams: the agent's SacHparams;
-    delta_scales: (prior, mean, cov) scales of SAC-GMM's change of the mixture, () each."""
+    delta_scales: (prior, mean, cov, attractor) scales of SAC-GMM's change of the mixture, () each."""
 
     noise: jax.Array
     hparams: sac.SacHparams
-    delta_scales: tuple[jax.Array, jax.Array, jax.Array]
+    delta_scales: tuple[jax.Array, jax.Array, jax.Array, jax.Array]
 
     @classmethod
     def from_config(cls, cfg) -> "RunSettings":

@@ -183,6 +183,23 @@ def test_render_rollout_gif(tmp_path):
     assert np.abs(frames[1].astype(int) - frames[0]).mean() > 1  # the gripper moved
 
 
+def test_save_mp4_round_trip(tmp_path):
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    # A bright square moving across 12 odd-sized frames (the encoder pads them to even sizes).
+    frames = np.zeros((12, 45, 61, 3), np.uint8)
+    for t in range(12):
+        frames[t, 10:30, 4 * t:4 * t + 16] = 230
+    path = render.save_mp4(frames, tmp_path / "roll.mp4", fps=15)
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    decoded = np.stack([np.frombuffer(f, np.uint8).reshape(meta["size"][1], meta["size"][0], 3) for f in reader])
+    assert meta["size"] == (62, 46) and abs(meta["fps"] - 15) < 1e-6 and decoded.shape[0] == 12
+    # Lossy, but the square is where it was in every frame.
+    assert np.abs(decoded[:, :45, :61].astype(int) - frames).mean() < 8
+    col = decoded[:, 20, :61, 0].argmax(axis=1)
+    assert np.all(np.diff(col) > 0)
+
+
 def test_render_needs_headless_gl(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "glfw")
     with pytest.raises(RuntimeError, match="MUJOCO_GL"):

@@ -12,3 +12,8 @@ delta:
   prior_scale: 0.1
   mean_scale: 0.01
   cov_scale: 0.1
+  # Beyond the paper: stable: true changes the SEDS parameters (gating and attractor) so the
+  # adapted system stays provably stable; adapt_attractor moves its equilibrium (adapt.py).
+  stable: false
+  adapt_attractor: false
+  attractor_scale: 0.02
