@@ -1,4 +1,4 @@
-"""Pictures of the lever and door envs: sensor PNGs at reset and an expert rollout GIF per env.
+"""Pictures of the lever and door envs: sensor PNGs at reset and an expert rollout GIF and MP4 per env.
 
 Run headless with an OpenGL backend for the GIFs: `MUJOCO_GL=osmesa python bench/leverdoor_pictures.py`
 (`--no-gif` skips them). Writes into `--out` (default /tmp/pics).
@@ -51,6 +51,10 @@ def main() -> None:
             model = env.c_model(np.asarray(traj.info["object_pos"][0]))
             frames = render.rollout_frames(model, traj.data.qpos, decorate=env.decorate_scene)
             print("wrote", render.save_gif(frames[::2], out / f"{name}_expert.gif", fps=15))
+            try:
+                print("wrote", render.save_mp4(frames, out / f"{name}_expert.mp4", fps=30))
+            except RuntimeError as err:  # no ffmpeg: the GIF is there
+                print("no MP4:", err)
             print("wrote", render.save_png(np.moveaxis(frames[-1], -1, 0) / 255.0, out / f"{name}_end_scene.png", 1))
 
 

@@ -18,8 +18,10 @@ def _is_key(x) -> bool:
 
 
 def _flat(tree) -> dict:
+    """Host copies of the leaves: a state sharded over devices (run.py) is saved whole, and this
+    orbax / jax pair fails on sharded device arrays (no mesh context)."""
     leaves = jax.tree.leaves(tree)
-    return {f"{i:05d}": jax.random.key_data(x) if _is_key(x) else x
+    return {f"{i:05d}": np.asarray(jax.device_get(jax.random.key_data(x) if _is_key(x) else x))
             for i, x in enumerate(leaves) if np.size(x) > 0}
 
 

@@ -6,6 +6,11 @@
   success.png      evaluation success rate against interactions
   summary.json     final success rate with its 95% interval, and the base GMM's
   checkpoints/     orbax checkpoints of the whole TrainState (for --resume)
+
+With several local devices the env batch (the envs' states and observations) is split over them
+with a `NamedSharding` (mesh axis "envs"); the agent, the replay buffer and the counters are
+replicated, so XLA runs every env on its own device and the SAC update once per device on the
+gathered transitions. The same command runs on one device or many, with the same metrics.
 """
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import yaml
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
 from envs import demos as demo_lib
@@ -111,10 +117,38 @@ def _plot(records: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def env_devices(num_envs: int, devices: int | None = None) -> int:
+    """How many local devices a run's env batch is split over: the most, up to `devices` (default
+    all), that divide num_envs evenly."""
+    available = jax.local_device_count() if devices is None else min(devices, jax.local_device_count())
+    if available < 1:
+        raise ValueError(f"devices must be >= 1, got {devices}")
+    return max(g for g in range(1, available + 1) if num_envs % g == 0)
+
+
+def _sharded(program: trainer.Program, ts: trainer.TrainState, n_devices: int):
+    """(ts placed on the mesh, collect_chunk, train_chunk) with the env batch split over
+    `n_devices` local devices and everything else replicated; the chunks keep that layout."""
+    if n_devices == 1:
+        return ts, program.collect_chunk, program.train_chunk
+    mesh = Mesh(np.array(jax.local_devices()[:n_devices]), ("envs",))
+    split, rep = NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec())
+    layout = jax.tree.map(lambda _: rep, ts).replace(
+        env=jax.tree.map(lambda _: split, ts.env), obs=jax.tree.map(lambda _: split, ts.obs))
+    ts = jax.device_put(ts, layout)
+
+    def wrap(chunk):
+        return jax.jit(chunk, in_shardings=(layout,), out_shardings=(layout, rep))
+
+    return ts, wrap(program.collect_chunk), wrap(program.train_chunk)
+
+
 def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
-        program: trainer.Program | None = None, stop_after_chunks: int | None = None) -> dict:
+        program: trainer.Program | None = None, stop_after_chunks: int | None = None,
+        devices: int | None = None) -> dict:
     """Train (or, for agent gmm, only evaluate) and write the outputs; returns the summary.
 
+    devices: at most this many local devices for the env batch (default all; `env_devices`).
     stop_after_chunks ends the loop early without a final evaluation (to test --resume).
     """
     out = Path(out_dir)
@@ -146,6 +180,8 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
             ts = program.add_demos(ts, k_demo)
         base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, zero_action=True)
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
+    n_devices = env_devices(cfg.num_envs, devices)
+    ts, collect_chunk, train_chunk = _sharded(program, ts, n_devices)
     metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
 
     def log(record: dict) -> None:
@@ -163,7 +199,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     last_eval = next((r["success"] for r in reversed(records) if r["kind"] in ("eval", "baseline")), 0.0)
     while program.spec.learns and int(ts.decisions) < cfg.interactions:
         before, ts_env_steps_before = int(ts.decisions), int(ts.env_steps)
-        chunk_fn = program.collect_chunk if before < cfg.warmup else program.train_chunk
+        chunk_fn = collect_chunk if before < cfg.warmup else train_chunk
         t_chunk = time.perf_counter()
         new_ts, metrics = chunk_fn(ts)
         metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
@@ -204,7 +240,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
         "interactions": int(ts.decisions), "env_steps": int(ts.env_steps),
         "final": final, "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
-        "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]),
+        "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]), "env_devices": n_devices,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     log({"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
