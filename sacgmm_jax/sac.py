@@ -49,6 +49,7 @@ class SacConfig:
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
     critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (networks.TwinCritic)
+    normalize_state: bool = False    # standardise the state vector by running statistics (`observe`)
     log_std_min: float = -20.0
     log_std_max: float = 2.0
     batch_size: int = 256
@@ -133,6 +134,9 @@ class SacState:
     opt_state:     Adam moments: {"actor", "critic" (critic + encoder), "alpha"[, "ae" (encoder + decoder)]}
     log_alpha:     () temperature, log scale.
     step:          () int32 gradient steps taken.
+    state_stats:   running (count (), mean (S,), sum of squared deviations (S,)) of the state
+                   vectors seen by `observe`; with config.normalize_state, actor and critic see
+                   (state - mean) / std. Unused otherwise.
     """
 
     params: dict
@@ -141,6 +145,7 @@ class SacState:
     log_alpha: jax.Array
     hparams: SacHparams
     step: jax.Array
+    state_stats: tuple[jax.Array, jax.Array, jax.Array]
     config: SacConfig = struct.field(pytree_node=False)
     action_dim: int = struct.field(pytree_node=False)
     state_dim: int = struct.field(pytree_node=False)
@@ -239,6 +244,7 @@ def init(
         log_alpha=log_alpha,
         hparams=hparams,
         step=jnp.zeros((), jnp.int32),
+        state_stats=(jnp.zeros(()), jnp.zeros((state_dim,)), jnp.zeros((state_dim,))),
         config=config,
         action_dim=action_dim,
         state_dim=state_dim,
@@ -246,18 +252,49 @@ def init(
     )
 
 
-def features(nets: Networks, encoder_params, obs: dict[str, jax.Array]) -> jax.Array:
-    """Actor/critic input (..., S [+ latent]): the state vector, with the image latent appended."""
+_MIN_STATE_STD = 1e-4  # a constant state entry stays (nearly) unscaled instead of dividing by 0
+
+
+def observe(state: SacState, states: jax.Array) -> SacState:
+    """Merge a batch of state vectors (..., S) into the running statistics (Chan et al.'s
+    parallel update). Pure; the trainer calls it on every iteration's observations."""
+    x = states.reshape(-1, state.state_dim).astype(jnp.float32)
+    count, mean, m2 = state.state_stats
+    n = jnp.asarray(x.shape[0], jnp.float32)
+    batch_mean = jnp.mean(x, axis=0)
+    total = count + n
+    delta = batch_mean - mean
+    mean = mean + delta * n / total
+    m2 = m2 + jnp.sum((x - batch_mean) ** 2, axis=0) + delta**2 * count * n / total
+    return state.replace(state_stats=(total, mean, m2))
+
+
+def state_scale(state: SacState) -> tuple[jax.Array, jax.Array] | None:
+    """(mean, std) that standardise the state vector, or None without `normalize_state`."""
+    if not state.config.normalize_state:
+        return None
+    count, mean, m2 = state.state_stats
+    std = jnp.sqrt(m2 / jnp.maximum(count, 1.0))
+    std = jnp.where(count > 1, jnp.maximum(std, _MIN_STATE_STD), 1.0)
+    return mean, std
+
+
+def features(nets: Networks, encoder_params, obs: dict[str, jax.Array], scale=None) -> jax.Array:
+    """Actor/critic input (..., S [+ latent]): the state vector (standardised by `scale` =
+    (mean, std) if given), with the image latent appended."""
+    x = obs["state"]
+    if scale is not None:
+        x = (x - scale[0]) / scale[1]
     if nets.encoder is None:
-        return obs["state"]
-    return jnp.concatenate([obs["state"], nets.encoder.apply(encoder_params, obs["image"])], axis=-1)
+        return x
+    return jnp.concatenate([x, nets.encoder.apply(encoder_params, obs["image"])], axis=-1)
 
 
 def act(state: SacState, obs: dict[str, jax.Array], key: jax.Array, deterministic: bool = False) -> jax.Array:
     """Action (..., A) in [-1, 1] for obs with any leading shape; tanh(mean) when deterministic."""
     _check_obs(state, obs, "obs")
     nets = _nets(state)
-    s = features(nets, state.params.get("encoder"), obs)
+    s = features(nets, state.params.get("encoder"), obs, state_scale(state))
     mean, log_std = nets.actor.apply(state.params["actor"], s)
     if deterministic:
         return jnp.tanh(mean)
@@ -303,16 +340,17 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
     params, opt_state = dict(state.params), dict(state.opt_state)
     alpha = jnp.exp(state.log_alpha)
     k_next, k_pi = jax.random.split(key)
+    scale = state_scale(state)
 
     # Soft target from the target critic (own encoder copy) and the current actor.
-    s_next = jax.lax.stop_gradient(features(nets, params.get("encoder"), batch.next_obs))
+    s_next = jax.lax.stop_gradient(features(nets, params.get("encoder"), batch.next_obs, scale))
     a_next, logp_next = sample_tanh_gaussian(k_next, *nets.actor.apply(params["actor"], s_next))
-    s_next_targ = features(nets, state.target_params.get("encoder"), batch.next_obs)
+    s_next_targ = features(nets, state.target_params.get("encoder"), batch.next_obs, scale)
     q_next = jnp.min(nets.critic.apply(state.target_params["critic"], s_next_targ, a_next), axis=0)
     y = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, q_next, logp_next, alpha, hp.gamma))
 
     def critic_loss_fn(cp):
-        q = nets.critic.apply(cp["critic"], features(nets, cp.get("encoder"), batch.obs), batch.action)
+        q = nets.critic.apply(cp["critic"], features(nets, cp.get("encoder"), batch.obs, scale), batch.action)
         return critic_loss(q, y), q
 
     critic_keys = tuple(state.target_params)
@@ -321,7 +359,7 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
     cp, opt_state["critic"] = _adam_step(cp, grads, opt_state["critic"], hp.critic_lr)
     params.update(cp)
 
-    s = jax.lax.stop_gradient(features(nets, params.get("encoder"), batch.obs))
+    s = jax.lax.stop_gradient(features(nets, params.get("encoder"), batch.obs, scale))
 
     def actor_loss_fn(ap):
         a, logp = sample_tanh_gaussian(k_pi, *nets.actor.apply(ap, s))

@@ -50,12 +50,14 @@ class TrainConfig:
     episode_steps: int = 300
     image_size: int = 64
     # The same SAC for every agent. Departures from the paper's settings, measured on the lever
-    # (notes in BENCHMARKS.md): a LayerNorm critic (plain critics ran to Q ~ 7x the largest
-    # possible return with sparse reward), init_alpha 0.1 (from 1.0 the entropy bonus of a 39-D
-    # action outweighed the reward for the whole budget), and an autoencoder rate of 1e-3 as in
-    # RAE (at the paper's 3e-5 the reconstruction had not started to fall after 1024 updates).
+    # (notes in BENCHMARKS.md): a standardised state vector (poses in metres vary by ~1 cm where
+    # it matters; unscaled, the learned policy ignored them and played one constant action), a
+    # LayerNorm critic (plain critics ran to Q ~ 7x the largest possible return with sparse
+    # reward), init_alpha 0.1 (from 1.0 the entropy bonus of a 39-D action outweighed the reward
+    # for the whole budget), and an autoencoder rate of 1e-3 as in RAE (at the paper's 3e-5 the
+    # reconstruction had not started to fall after 1024 updates).
     sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256, init_alpha=0.1, ae_lr=1e-3,
-                                       critic_layer_norm=True)
+                                       critic_layer_norm=True, normalize_state=True)
     delta: adapt.DeltaConfig = adapt.DeltaConfig()
     skill: skill_lib.SkillConfig = skill_lib.SkillConfig()
     cache_dir: str = "runs/cache"
@@ -172,7 +174,8 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
     def iteration(ts: TrainState, learn: bool):
         key, k_act, k_reset, k_upd = jax.random.split(ts.key, 4)
-        action = act(ts.agent, ts.obs, k_act, False)
+        agent_state = sac.observe(ts.agent, ts.obs["state"]) if spec.learns else ts.agent
+        action = act(agent_state, ts.obs, k_act, False)
         env_state, info = step_all(ts.env, action, ts.settings)
         next_obs = jax.vmap(obs_of)(env_state)
         done = env_state.done
@@ -185,9 +188,9 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             env_state, done, jax.random.split(k_reset, n))
         obs = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
                            jax.vmap(obs_of)(env_state), next_obs)
-        agent_state, metrics = ts.agent, {}
+        metrics = {}
         if learn:
-            agent_state, metrics = sac.update_from_buffer(ts.agent, buffer, k_upd, cfg.updates_per_iteration,
+            agent_state, metrics = sac.update_from_buffer(agent_state, buffer, k_upd, cfg.updates_per_iteration,
                                                           unroll=cfg.updates_per_iteration if cpu_unroll else 1)
         metrics = {**metrics,
                    "train_reward": jnp.mean(info["reward"]),

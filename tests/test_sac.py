@@ -1,4 +1,5 @@
 """SAC: the tanh-Gaussian density, loss pieces, determinism, vmap, images, and learning Pendulum."""
+import dataclasses
 import functools
 
 import jax
@@ -198,6 +199,36 @@ def test_image_update_runs_and_reconstruction_improves():
     assert max(jax.tree.leaves(enc_moved)) > 0  # target encoder is a lagged copy
     a = sac.act(state, {"state": jnp.zeros(3), "image": jnp.zeros((2, 32, 32))}, jax.random.key(0))
     assert a.shape == (4,) and np.all(np.abs(np.asarray(a)) <= 1.0)
+
+
+def test_observe_keeps_running_mean_and_variance():
+    agent = sac.init(jax.random.key(0), dataclasses.replace(SMALL, normalize_state=True), STATE_SPEC, 2)
+    assert sac.state_scale(sac.init(jax.random.key(0), SMALL, STATE_SPEC, 2)) is None
+    batches = [jax.random.normal(jax.random.key(i), (n, 3)) * jnp.array([0.01, 1.0, 50.0]) + i
+               for i, n in enumerate((5, 64, 1))]
+    for b in batches:
+        agent = sac.observe(agent, b)
+    mean, std = sac.state_scale(agent)
+    data = np.concatenate([np.asarray(b) for b in batches])
+    np.testing.assert_allclose(np.asarray(mean), data.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(std), data.std(0), rtol=1e-4)
+
+
+def test_normalised_policy_ignores_the_state_units():
+    # The same agent fed states in metres or in millimetres (statistics observed in those units)
+    # acts identically: what it sees is the standardised state.
+    cfg = dataclasses.replace(SMALL, normalize_state=True)
+    agent = sac.init(jax.random.key(1), cfg, STATE_SPEC, 2)
+    states = 0.01 * jax.random.normal(jax.random.key(2), (128, 3)) + 0.3
+    metres, mm = sac.observe(agent, states), sac.observe(agent, 1000.0 * states)
+    a_m = sac.act(metres, {"state": states[:16]}, jax.random.key(3), True)
+    a_mm = sac.act(mm, {"state": 1000.0 * states[:16]}, jax.random.key(3), True)
+    np.testing.assert_allclose(np.asarray(a_m), np.asarray(a_mm), atol=1e-4)
+    # Without normalisation the units matter.
+    plain = sac.init(jax.random.key(1), SMALL, STATE_SPEC, 2)
+    b_m = sac.act(plain, {"state": states[:16]}, jax.random.key(3), True)
+    b_mm = sac.act(plain, {"state": 1000.0 * states[:16]}, jax.random.key(3), True)
+    assert np.abs(np.asarray(b_m) - np.asarray(b_mm)).max() > 0.1
 
 
 def test_bad_input_raises():

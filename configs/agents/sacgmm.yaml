@@ -12,8 +12,11 @@ delta:
   prior_scale: 0.1
   mean_scale: 0.01
   cov_scale: 0.1
-  # Beyond the paper: stable: true changes the SEDS parameters (gating and attractor) so the
-  # adapted system stays provably stable; adapt_attractor moves its equilibrium (adapt.py).
-  stable: false
-  adapt_attractor: false
+  # Beyond the paper's action: one more change of the means, a 3-D shift shared by all
+  # components' positions (moves the attractor). With it SAC-GMM beat the GMM on the lever
+  # within 4096 decisions, without it not (BENCHMARKS.md); false gives the paper's action.
+  adapt_attractor: true
   attractor_scale: 0.02
+  # stable: true changes the SEDS parameters instead (gating and attractor), so the adapted
+  # system stays provably stable (adapt.py).
+  stable: false
