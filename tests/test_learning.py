@@ -24,15 +24,16 @@ from sacgmm_jax import trainer
 def _cfg(delta: adapt.DeltaConfig) -> trainer.TrainConfig:
     base = trainer.TrainConfig()
     return trainer.TrainConfig(
-        env="point", agent="sacgmm", num_envs=64, interactions=4096, episode_steps=128, image_size=32,
-        eval_every=4096, eval_episodes=10, final_eval_episodes=200, checkpoint_every=10**6,
+        env="point", agent="sacgmm", num_envs=64, interactions=3072, episode_steps=128, image_size=32,
+        eval_every=3072, eval_episodes=10, final_eval_episodes=200, checkpoint_every=10**6,
         delta=delta, sac=base.sac, cache_dir="")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("delta, margin", [
-    (adapt.DeltaConfig(), 0.15),                                        # the paper's action space
-    (adapt.DeltaConfig(stable=True, adapt_attractor=True), 0.25),      # stable mode, attractor shift
+    # Measured (CPU, 3072 decisions): base 37.5%, paper action 80%, stable mode 95%.
+    (adapt.DeltaConfig(), 0.25),                                        # the paper's action space
+    (adapt.DeltaConfig(stable=True, adapt_attractor=True), 0.35),      # stable mode, attractor shift
 ], ids=["paper", "stable"])
 def test_sacgmm_beats_the_base_gmm_on_the_point_env(delta, margin, tmp_path):
     cfg = _cfg(delta)

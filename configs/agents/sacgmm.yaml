@@ -12,11 +12,11 @@ delta:
   prior_scale: 0.1
   mean_scale: 0.01
   cov_scale: 0.1
-  # Beyond the paper's action: one more change of the means, a 3-D shift shared by all
-  # components' positions (moves the attractor). With it SAC-GMM beat the GMM on the lever
-  # within 4096 decisions, without it not (BENCHMARKS.md); false gives the paper's action.
+  # Beyond the paper (BENCHMARKS.md, "SAC-GMM on the lever"): a 3-D shift shared by all
+  # components' positions (moves the attractor), and the stable mode, which applies the change
+  # to the SEDS parameters (gating and attractor) so the adapted system stays provably stable
+  # (adapt.py). On the lever at 4096 decisions this beat the GMM on 2 of 3 seeds, the free
+  # mode with the shift on 1 of 2, the paper's action (both false) on none.
   adapt_attractor: true
   attractor_scale: 0.02
-  # stable: true changes the SEDS parameters instead (gating and attractor), so the adapted
-  # system stays provably stable (adapt.py).
-  stable: false
+  stable: true
