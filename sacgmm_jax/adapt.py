@@ -72,12 +72,17 @@ def _adapted_dims(dim: int, cfg: DeltaConfig) -> int:
     return dim // 2 if cfg.stable else dim
 
 
-def action_dim(n_components: int, dim: int, cfg: DeltaConfig) -> int:
-    """Size of the SAC action for a K-component mixture over R^dim (dim = 2d for (x, xdot))."""
+def _section_sizes(n_components: int, dim: int, cfg: DeltaConfig) -> list[int]:
+    """Action entries for (priors, means, covariances, attractor), in that order."""
     m = _adapted_dims(dim, cfg)
     n_cov = m if cfg.cov_mode == "scale" else m * (m + 1) // 2
-    return (n_components * cfg.adapt_priors + n_components * m * cfg.adapt_means
-            + n_components * n_cov * cfg.adapt_covs + dim // 2 * cfg.adapt_attractor)
+    return [n_components * cfg.adapt_priors, n_components * m * cfg.adapt_means,
+            n_components * n_cov * cfg.adapt_covs, dim // 2 * cfg.adapt_attractor]
+
+
+def action_dim(n_components: int, dim: int, cfg: DeltaConfig) -> int:
+    """Size of the SAC action for a K-component mixture over R^dim (dim = 2d for (x, xdot))."""
+    return sum(_section_sizes(n_components, dim, cfg))
 
 
 def _cov_factor(chol: jax.Array, a: jax.Array, cfg: DeltaConfig, cov_scale) -> jax.Array:
@@ -110,8 +115,7 @@ def apply_delta(base: Gmm, action: jax.Array, cfg: DeltaConfig, scales=None) -> 
         cfg.prior_scale, cfg.mean_scale, cfg.cov_scale, cfg.attractor_scale)
     action = jnp.clip(action, -1.0, 1.0)
     m = _adapted_dims(dim, cfg)
-    n_cov = m if cfg.cov_mode == "scale" else m * (m + 1) // 2
-    sizes = [k * cfg.adapt_priors, k * m * cfg.adapt_means, k * n_cov * cfg.adapt_covs]
+    sizes = _section_sizes(k, dim, cfg)[:-1]
     a_priors, a_means, a_covs, a_attr = jnp.split(action, list(itertools.accumulate(sizes)))
     log_priors, means, chol = base.log_priors, base.means, base.chol
     if cfg.adapt_priors:

@@ -252,7 +252,7 @@ def init(
     )
 
 
-_MIN_STATE_STD = 1e-4  # a constant state entry stays (nearly) unscaled instead of dividing by 0
+_MIN_STATE_STD = 1e-4  # std floor: a constant state entry maps to ~0 instead of dividing by 0
 
 
 def observe(state: SacState, states: jax.Array) -> SacState:
