@@ -14,3 +14,12 @@ if [ "${TESTS:-1}" = 1 ]; then  # the SAC / GMM tests on the GPU image's jax
 fi
 run python bench/env_bench.py --env peg --batch 1,64,1024,4096,16384 --json "$out/env_bench_peg_gpu.json"
 for e in lever door; do run python bench/env_bench.py --env $e --batch 64,4096 --json "$out/env_bench_${e}_gpu.json"; done
+# What is left of a 10-minute call: a short default lever run, for the GPU wall per decision.
+left=$(( ${CALL_BUDGET:-570} - SECONDS ))
+if [ "${TRAIN:-1}" = 1 ] && [ "$left" -gt 60 ]; then
+  echo "== train.py lever, 2048 decisions ($left s left)"
+  start=$SECONDS
+  timeout "$left" python train.py --env lever --num-envs 64 --steps 2048 --no-progress --out "$out/lever_2048" 2>&1 \
+    | grep -v -i warp | tail -n 8
+  echo "train wall $((SECONDS - start)) s" | tee "$out/lever_2048_wall.txt"
+fi
