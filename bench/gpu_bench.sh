@@ -9,7 +9,7 @@ run python bench/gmr_bench.py --max-queries 1e8 --gmr-max 1e5 --out "$out/gmr_be
 run python bench/camera_bench.py --batch 64 --json "$out/camera_bench_gpu.json"
 run python bench/sac_updates.py --seeds 1 8 64 --modes state image --n-updates 20 --out "$out/sac_updates_gpu.json"
 if [ "${TESTS:-1}" = 1 ]; then  # the SAC / GMM tests on the GPU image's jax
-  echo "== pytest"; timeout 200 python -m pytest -q -p no:cacheprovider tests/test_sac.py tests/test_replay.py \
+  echo "== pytest"; timeout "${PYTEST_TIMEOUT:-200}" python -m pytest -q -p no:cacheprovider tests/test_sac.py tests/test_replay.py \
     tests/test_autoencoder.py tests/test_gmr.py tests/test_gmm.py tests/test_adapt.py 2>&1 | tail -n 5 | tee "$out/pytest.txt"
 fi
 run python bench/env_bench.py --env peg --batch 1,64,1024,4096,16384 --json "$out/env_bench_peg_gpu.json"
