@@ -19,7 +19,9 @@ left=$(( ${CALL_BUDGET:-570} - SECONDS ))
 if [ "${TRAIN:-1}" = 1 ] && [ "$left" -gt 60 ]; then
   echo "== train.py lever, 2048 decisions ($left s left)"
   start=$SECONDS
-  timeout "$left" python train.py --env lever --num-envs 64 --steps 2048 --no-progress --out "$out/lever_2048" 2>&1 \
+  # Outside $OUT: its checkpoints (the replay buffer) are too big to bring back.
+  timeout "$left" python train.py --env lever --num-envs 64 --steps 2048 --no-progress --out /tmp/lever_2048 2>&1 \
     | grep -v -i warp | tail -n 8
+  mkdir -p "$out/lever_2048" && cp /tmp/lever_2048/*.json* /tmp/lever_2048/*.yaml "$out/lever_2048/" 2>/dev/null
   echo "train wall $((SECONDS - start)) s" | tee "$out/lever_2048_wall.txt"
 fi
