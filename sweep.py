@@ -25,9 +25,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="config key for every run, on top of the spec's base (YAML value)")
     p.add_argument("--memory-limit", dest="memory_limit",
                    help="usable memory per device, e.g. 16GiB (default: the device's free memory, or host RAM)")
-    p.add_argument("--distributed", action="store_true",
-                   help="call jax.distributed.initialize() first (one process per host)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    from sacgmm_jax import distributed
+
+    distributed.add_flags(p)
     return p
 
 
@@ -42,8 +43,12 @@ def main(argv: list[str] | None = None) -> int:
         overrides[key.strip()] = yaml.safe_load(value)
     import jax
 
-    if args.distributed:
-        jax.distributed.initialize()
+    from sacgmm_jax import distributed
+
+    try:
+        distributed.initialize_from_flags(args)
+    except ValueError as e:
+        parser.error(str(e))
     from sacgmm_jax import sweep, sweep_run
 
     try:
@@ -52,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit)
     except ValueError as e:
         parser.error(str(e))
+    if not distributed.is_main():
+        return 0
     print(f"sweep {spec.name}: {result['runs']} runs in {result['cells']} cells "
           f"({result['skipped']} already done), {result['wall_s']:.0f} s on {jax.device_count()} x {jax.devices()[0]}")
     print(f"outputs in {out}/ (table.md, curves.png, cells/)")

@@ -37,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default runs/<env>_<agent>_s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    from sacgmm_jax import distributed
+
+    distributed.add_flags(p)
     return p
 
 
@@ -99,7 +102,12 @@ def parse(argv: list[str]):
 
 def main(argv: list[str] | None = None) -> int:
     cfg, args = parse(sys.argv[1:] if argv is None else argv)
-    from sacgmm_jax import run as run_lib
+    from sacgmm_jax import distributed, run as run_lib
+
+    try:
+        distributed.initialize_from_flags(args)
+    except ValueError as e:
+        _parser().error(str(e))
 
     out = args.out or f"runs/{cfg.env}_{cfg.agent}_s{cfg.seed}"
     try:
@@ -107,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     except run_lib.TrainingDiverged as e:
         print(f"error: training diverged: {e}", file=sys.stderr)
         return 1
-    print(run_lib.format_summary(summary))
-    print(f"outputs in {out}/ (metrics.jsonl, success.png, summary.json)")
+    if distributed.is_main():
+        print(run_lib.format_summary(summary))
+        print(f"outputs in {out}/ (metrics.jsonl, success.png, summary.json)")
     return 0
 
 

@@ -13,6 +13,7 @@ and zero velocity; `length` says how many entries are real.
 from __future__ import annotations
 
 import functools
+import os
 from pathlib import Path
 
 import jax
@@ -107,7 +108,12 @@ def save_demos(path: str | Path, demos: dict[str, np.ndarray]) -> None:
     missing = [k for k in DEMO_KEYS if k not in demos]
     if missing:
         raise ValueError(f"demos lack key(s) {missing}; required: {list(DEMO_KEYS)}")
-    np.savez(path, **{k: np.asarray(demos[k]) for k in DEMO_KEYS})
+    # Written whole, then renamed: processes that share the cache never read a partial file.
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **{k: np.asarray(demos[k]) for k in DEMO_KEYS})
+    os.replace(tmp, path)
 
 
 def load_demos(path: str | Path) -> dict[str, np.ndarray]:

@@ -12,16 +12,16 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-
-def _is_key(x) -> bool:
-    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+from sacgmm_jax import distributed
+from sacgmm_jax.distributed import is_key
 
 
 def _flat(tree) -> dict:
-    """Host copies of the leaves: a state sharded over devices (run.py) is saved whole, and this
-    orbax / jax pair fails on sharded device arrays (no mesh context)."""
+    """Host copies of the leaves: a state sharded over devices (run.py), or over several
+    processes' devices, is saved whole, and this orbax / jax pair fails on sharded device arrays
+    (no mesh context)."""
     leaves = jax.tree.leaves(tree)
-    return {f"{i:05d}": np.asarray(jax.device_get(jax.random.key_data(x) if _is_key(x) else x))
+    return {f"{i:05d}": distributed.fetch(jax.random.key_data(x) if is_key(x) else x)
             for i, x in enumerate(leaves) if np.size(x) > 0}
 
 
@@ -32,7 +32,7 @@ def _unflat(flat: dict, template):
         x = flat.get(f"{i:05d}")
         if x is None:
             out.append(t)
-        elif _is_key(t):
+        elif is_key(t):
             out.append(jax.random.wrap_key_data(x, impl=jax.random.key_impl(t)))
         else:
             out.append(x)

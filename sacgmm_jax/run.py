@@ -7,10 +7,12 @@
   summary.json     final success rate with its 95% interval, and the base GMM's
   checkpoints/     orbax checkpoints of the whole TrainState (for --resume)
 
-With several local devices the env batch (the envs' states and observations) is split over them
+With several devices the env batch (the envs' states and observations) is split over them
 with a `NamedSharding` (mesh axis "envs"); the agent, the replay buffer and the counters are
 replicated, so XLA runs every env on its own device and the SAC update once per device on the
-gathered transitions. The same command runs on one device or many, with the same metrics.
+gathered transitions. The same command runs on one device or many, with the same metrics; with
+several processes (`distributed.initialize`, one per host) the mesh spans every host's devices,
+each process runs this same loop, and process 0 writes the files.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
 from envs import demos as demo_lib
-from sacgmm_jax import checkpoint, config as config_lib, trainer
+from sacgmm_jax import checkpoint, config as config_lib, distributed, trainer
 from sacgmm_jax import skill as skill_lib
 
 
@@ -74,7 +76,7 @@ def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_ac
     n_batches = math.ceil(episodes / program.cfg.eval_episodes)
     succ, ret = [], []
     for i in range(n_batches):
-        out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action))
+        out = jax.device_get(program.evaluate(distributed.local(agent_state), jax.random.fold_in(key, i), zero_action))
         succ.append(out["success"])
         ret.append(out["return"])
     return eval_record(np.concatenate(succ)[:episodes], np.concatenate(ret)[:episodes])
@@ -118,9 +120,15 @@ def _plot(records: list[dict], path: Path, title: str) -> None:
 
 
 def env_devices(num_envs: int, devices: int | None = None) -> int:
-    """How many local devices a run's env batch is split over: the most, up to `devices` (default
-    all), that divide num_envs evenly."""
-    available = jax.local_device_count() if devices is None else min(devices, jax.local_device_count())
+    """How many devices a run's env batch is split over: the most, up to `devices` (default all),
+    that divide num_envs evenly; with several processes, all devices of all of them."""
+    if jax.process_count() > 1:
+        if devices is not None or num_envs % jax.device_count():
+            raise ValueError(f"with {jax.process_count()} processes the env batch is split over all "
+                             f"{jax.device_count()} devices: num_envs ({num_envs}) must be a multiple of "
+                             f"{jax.device_count()}, and devices (got {devices}) left unset")
+        return jax.device_count()
+    available = jax.device_count() if devices is None else min(devices, jax.device_count())
     if available < 1:
         raise ValueError(f"devices must be >= 1, got {devices}")
     return max(g for g in range(1, available + 1) if num_envs % g == 0)
@@ -128,14 +136,14 @@ def env_devices(num_envs: int, devices: int | None = None) -> int:
 
 def _sharded(program: trainer.Program, ts: trainer.TrainState, n_devices: int):
     """(ts placed on the mesh, collect_chunk, train_chunk) with the env batch split over
-    `n_devices` local devices and everything else replicated; the chunks keep that layout."""
+    `n_devices` devices and everything else replicated; the chunks keep that layout."""
     if n_devices == 1:
         return ts, program.collect_chunk, program.train_chunk
-    mesh = Mesh(np.array(jax.local_devices()[:n_devices]), ("envs",))
+    mesh = Mesh(np.array(jax.devices()[:n_devices]), ("envs",))
     split, rep = NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec())
     layout = jax.tree.map(lambda _: rep, ts).replace(
         env=jax.tree.map(lambda _: split, ts.env), obs=jax.tree.map(lambda _: split, ts.obs))
-    ts = jax.device_put(ts, layout)
+    ts = distributed.to_global(ts, layout)
 
     def wrap(chunk):
         return jax.jit(chunk, in_shardings=(layout,), out_shardings=(layout, rep))
@@ -148,10 +156,11 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         devices: int | None = None) -> dict:
     """Train (or, for agent gmm, only evaluate) and write the outputs; returns the summary.
 
-    devices: at most this many local devices for the env batch (default all; `env_devices`).
+    devices: at most this many devices for the env batch (default all; `env_devices`).
     stop_after_chunks ends the loop early without a final evaluation (to test --resume).
     """
     out = Path(out_dir)
+    main = distributed.is_main()
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.yaml"
     if resume and cfg_path.exists():
@@ -159,7 +168,8 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         if saved != config_lib.to_dict(cfg):
             raise ValueError(f"--resume: the config differs from the run's saved {cfg_path}; "
                              "resume with the same flags (or a new --out)")
-    cfg_path.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
+    if main:
+        cfg_path.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
     t_start = time.perf_counter()
     program = program or prepare(cfg)
     key = jax.random.key(cfg.seed)
@@ -182,15 +192,17 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
     n_devices = env_devices(cfg.num_envs, devices)
     ts, collect_chunk, train_chunk = _sharded(program, ts, n_devices)
-    metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    if main:
+        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
 
     def log(record: dict) -> None:
         records.append(record)
-        with metrics_path.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        if main:
+            with metrics_path.open("a") as f:
+                f.write(json.dumps(record) + "\n")
 
     bar = None
-    if progress:
+    if progress and main:
         from tqdm import tqdm
 
         bar = tqdm(total=cfg.interactions, initial=int(ts.decisions), unit="dec", dynamic_ncols=True,
@@ -241,10 +253,12 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         "interactions": int(ts.decisions), "env_steps": int(ts.env_steps),
         "final": final, "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
         "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]), "env_devices": n_devices,
+        "processes": jax.process_count(),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
     log({"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
-    _plot(records, out / "success.png", f"{cfg.agent} on {cfg.env} (noise {cfg.noise} m)")
+    if main:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        _plot(records, out / "success.png", f"{cfg.agent} on {cfg.env} (noise {cfg.noise} m)")
     return summary
 
 

@@ -28,20 +28,7 @@ import yaml
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from sacgmm_jax import config as config_lib
-from sacgmm_jax import memory, run as run_lib, settings as settings_lib, sweep, tables, trainer
-
-
-def _is_main() -> bool:
-    return jax.process_index() == 0
-
-
-def _fetch(tree):
-    """Host numpy copy of a run-sharded tree (gathered from every host when there are several)."""
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        return multihost_utils.process_allgather(tree, tiled=True)
-    return jax.device_get(tree)
+from sacgmm_jax import distributed, memory, run as run_lib, settings as settings_lib, sweep, tables, trainer
 
 
 def _run_dir(out: Path, cell: sweep.Cell, r: sweep.Run) -> Path:
@@ -89,18 +76,14 @@ class _Batched:
 
     def put(self, tree):
         """Host arrays with a leading run axis, as global arrays sharded over the mesh."""
-        def put(x):
-            x = np.asarray(x)
-            return jax.make_array_from_callback(x.shape, self.sharding, lambda i: x[i])
-
-        return jax.tree.map(put, tree)
+        return distributed.to_global(tree, jax.tree.map(lambda _: self.sharding, tree))
 
     def evaluate(self, agent, key, episodes: int, settings, zero_action: bool = False) -> list[dict]:
         """run._evaluate for every run: the same batches of eval_episodes and keys."""
         cfg = self.program.cfg
         succ, ret = [], []
         for i in range(math.ceil(episodes / cfg.eval_episodes)):
-            out = _fetch(self._evaluate(agent, self.fold(key, i), zero_action, settings))
+            out = distributed.fetch(self._evaluate(agent, self.fold(key, i), zero_action, settings))
             succ.append(out["success"])
             ret.append(out["return"])
         succ = np.concatenate(succ, axis=1)[:, :episodes]
@@ -137,8 +120,8 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
         chunk = batched.collect if before < cfg.warmup else batched.train
         t_chunk = time.perf_counter()
         ts, metrics = chunk(ts)
-        metrics = _fetch(metrics)
-        counts = _fetch({"decisions": ts.decisions, "env_steps": ts.env_steps, "episodes": ts.episodes,
+        metrics = distributed.fetch(metrics)
+        counts = distributed.fetch({"decisions": ts.decisions, "env_steps": ts.env_steps, "episodes": ts.episodes,
                          "successes": ts.successes})
         chunk_s = time.perf_counter() - t_chunk
         decisions = int(counts["decisions"][0])
@@ -163,9 +146,9 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
             return False
     final = batched.evaluate(ts.agent, keys["final"], cfg.final_eval_episodes, ts.settings,
                              zero_action=not program.spec.learns)
-    env_steps = _fetch(ts.env_steps)
+    env_steps = distributed.fetch(ts.env_steps)
     wall_s = time.perf_counter() - t_start
-    if _is_main():
+    if distributed.is_main():
         for i, r in enumerate(runs):
             _write_run(_run_dir(out, cell, r), r, records[i], final[i], base[i], decisions,
                        int(env_steps[i]), wall_s, diverged[i], runs[0].name, len(runs))
@@ -189,7 +172,7 @@ def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: di
         "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
         "diverged": diverged, "values": r.values,
         "wall_s": wall_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),
-        "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(),
+        "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "processes": jax.process_count(),
     }
     # summary.json is the run's done marker: written last, atomically.
     tmp = d / "summary.json.tmp"
@@ -227,7 +210,7 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
     prepare = prepare or run_lib.prepare
     out = Path(out_dir)
     cells = sweep.expand(spec)
-    if _is_main():
+    if distributed.is_main():
         out.mkdir(parents=True, exist_ok=True)
         (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
     pending = [(c, [r for r in c.runs if not _is_done(out, c, r)]) for c in cells]
@@ -239,7 +222,7 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
         print(f"sweep {spec.name}: resuming, {n_runs - n_pending} of {n_runs} runs already done in {out}")
 
     bar = None
-    if progress and _is_main():
+    if progress and distributed.is_main():
         from tqdm import tqdm
 
         total = sum(_budget(r.cfg) for c in cells for r in c.runs)
@@ -273,11 +256,11 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
             if not _run_group(batched, cell, group, size, out, tick, stop):
                 stopped = True
                 break
-        if _is_main():
+        if distributed.is_main():
             _write_cell_summary(out, cell)
     if bar is not None:
         bar.close()
-    if not stopped and _is_main():
+    if not stopped and distributed.is_main():
         tables.write(spec, cells, out)
     return {"cells": len(cells), "runs": n_runs, "skipped": n_runs - n_pending,
             "wall_s": time.perf_counter() - t0, "stopped": stopped}

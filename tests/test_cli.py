@@ -49,3 +49,13 @@ def test_demos_of_wrong_dimension():
         skill_lib.check_demos({**good, "pose": np.zeros((3, 10, 2)), "velocity": np.zeros((3, 10, 2))})
     with pytest.raises(ValueError, match="NaN"):
         skill_lib.check_demos({**good, "pose": np.full((3, 10, 3), np.nan)})
+
+
+def test_partial_multi_host_flags(capsys):
+    for argv, message in [(["--coordinator", "localhost:1234"], "give --coordinator, --num-processes and --process-id together"),
+                          (["--coordinator", "h:1", "--num-processes", "2", "--process-id", "2"],
+                           r"--process-id must be in [0, 2), got 2")]:
+        with pytest.raises(SystemExit) as e:
+            train.main(["--env", "lever", *argv])
+        assert e.value.code == 2
+        assert message in capsys.readouterr().err

@@ -3,7 +3,8 @@ shows where the true one is, and refining the GMM every window must raise the su
 
 The point env has no physics, so a few thousand decisions train in about a minute on 2 cores;
 the MJX tasks need the GPU for that (BENCHMARKS.md). Also here: a single run's env batch
-sharded over 4 (fake CPU) devices gives the metrics of the same run on one device.
+sharded over 4 (fake CPU) devices, and over 2 processes of 2 devices each (multi-host), gives the
+metrics of the same run on one device.
 """
 import dataclasses
 import json
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import multiprocess
 from point_env import PointEnv, linear_skill
 from sacgmm_jax import adapt
 from sacgmm_jax import run as run_lib
@@ -59,7 +61,7 @@ def sharded_point_run(out: str, devices: int | None) -> dict:
     return run_lib.run(cfg, out, program=program, progress=False, devices=devices)
 
 
-def test_env_batch_sharded_over_4_devices_equals_one_device(tmp_path):
+def test_env_batch_sharded_over_devices_and_processes_equals_one_device(tmp_path):
     code = ("import sys, json; sys.path.insert(0, 'tests'); import jax; assert jax.device_count() == 4; "
             "import test_learning as t; "
             f"print(json.dumps([t.sharded_point_run({str(tmp_path / 'one')!r}, 1)['env_devices'], "
@@ -68,17 +70,25 @@ def test_env_batch_sharded_over_4_devices_equals_one_device(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads(done.stdout.strip().splitlines()[-1]) == [1, 4]
+    # Two processes ("hosts") of 2 devices each: the env batch over all 4, process 0 writing.
+    multiprocess.run(f"import test_learning as t; s = t.sharded_point_run({str(tmp_path / 'hosts')!r}, None); "
+                     "assert s['env_devices'] == 4 and s['processes'] == 2",
+                     processes=2, devices_per_process=2, timeout=600)
 
     def records(name):
         return [json.loads(line) for line in (tmp_path / name / "metrics.jsonl").read_text().splitlines()]
 
-    one, four = records("one"), records("four")
-    assert len(one) == len(four) and sum(r["kind"] == "train" for r in one) >= 3
-    for a, b in zip(one, four):
-        assert a["kind"] == b["kind"] and a["decisions"] == b["decisions"]
-        for k, v in a.items():
-            if isinstance(v, float) and not k.endswith("_s") and k != "env_steps_per_s":
-                np.testing.assert_allclose(b[k], v, rtol=1e-4, atol=1e-5, err_msg=k)
+    one = records("one")
+    assert sum(r["kind"] == "train" for r in one) >= 3
+    for name in ("four", "hosts"):
+        other = records(name)
+        assert len(one) == len(other), name
+        for a, b in zip(one, other):
+            assert a["kind"] == b["kind"] and a["decisions"] == b["decisions"]
+            for k, v in a.items():
+                if isinstance(v, float) and not k.endswith("_s") and k != "env_steps_per_s":
+                    np.testing.assert_allclose(b[k], v, rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
+    assert json.loads((tmp_path / "hosts" / "summary.json").read_text())["processes"] == 2
 
 
 def test_env_devices_divides_the_batch():

@@ -1,4 +1,5 @@
-"""Sweeps: vmapped runs equal separate runs, resume, tables, bad specs, sharding over 4 devices.
+"""Sweeps: vmapped runs equal separate runs, resume, tables, bad specs, sharding over 4 devices
+(in one process, and in two).
 
 The runs use the physics-free point env (point_env.py) so that the handful of programs this file
 compiles take seconds each; the trainer's own tests cover the MJX envs.
@@ -6,14 +7,12 @@ compiles take seconds each; the trainer's own tests cover the MJX envs.
 import contextlib
 import io
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import multiprocess
 import point_env
 from point_env import linear_skill
 from sacgmm_jax import memory, run as run_lib, sweep, sweep_run, trainer
@@ -45,7 +44,7 @@ def point_prepare(calls=None):
 
 
 def run_point_sweep(spec: dict, out: str, **kw) -> dict:
-    """Entry point for the 4-device subprocess."""
+    """Entry point for the sharded subprocesses."""
     with point_env.registered():
         return sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), out, prepare=point_prepare(), progress=False, **kw)
 
@@ -161,14 +160,13 @@ def test_changed_spec_in_same_out_dir_is_an_error(swept):
         sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
 
 
-def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path):
+@pytest.mark.parametrize("processes", [1, 2])
+def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path, processes):
+    """4 devices in one process, or 2 processes ("hosts") of 2 devices each."""
     # One run fewer per cell, so 3 runs are padded to 4 devices (and no sac cell, to save time).
     spec = dict(SPEC, exclude=[{"seed": 1, "noise": 0.0}, {"agent": "sac"}])
-    code = (f"import sys; sys.path.insert(0, {str(TESTS)!r}); import jax; assert jax.device_count() == 4; "
-            f"import test_sweep; test_sweep.run_point_sweep({spec!r}, {str(tmp_path)!r})")
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
+    multiprocess.run(f"import test_sweep; test_sweep.run_point_sweep({spec!r}, {str(tmp_path)!r})",
+                     processes=processes, devices_per_process=4 // processes, timeout=300)
     compared = 0
     for cell in swept["cells"]:
         for r in cell.runs:
@@ -176,7 +174,8 @@ def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path):
             if (r.values["seed"] == 1 and r.values["noise"] == 0.0) or r.values["agent"] == "sac":
                 assert not d.exists()
                 continue
-            assert json.loads((d / "summary.json").read_text())["devices"] == 4
+            summary = json.loads((d / "summary.json").read_text())
+            assert (summary["devices"], summary["processes"]) == (4, processes)
             assert_same_records(records(d), records(swept["out"] / "cells" / cell.name / r.name))
             compared += 1
     assert compared == 6
