@@ -2,7 +2,8 @@
 
 `condition` does all per-GMM work once (one Cholesky per component of the (in, out) block);
 `predict` / `predict_cov` then cost a few small mat-vecs per component and query. Weights
-are normalised in log space, so queries far from every component stay finite.
+are normalised in log space, so queries far from every component stay finite. Contractions
+run at full float32 precision on every backend.
 `predict_soa` is the same computation on a struct-of-arrays batch, written as scalar-by-row
 arithmetic so XLA fuses the whole regression into one elementwise kernel.
 """
@@ -17,6 +18,10 @@ from flax import struct
 from jax.scipy.linalg import solve_triangular
 
 from sacgmm_jax.gmm import Gmm, check_indices
+
+# Full float32 contractions: at K, D <= 7 TF32 (the GPU default) saves nothing, and on an H100 it
+# put the vmapped `predict` 6e-2 away from `predict_soa` on a random K=3 mixture (bench/gmr_bench.py).
+HIGHEST = jax.lax.Precision.HIGHEST
 
 
 @struct.dataclass
@@ -88,7 +93,7 @@ def condition(gmm: Gmm, in_idx, out_idx=None) -> Conditional:
         whiten=whiten,
         log_norm=gmm.log_priors - log_det - 0.5 * di * jnp.log(2.0 * jnp.pi),
         out_mean=gmm.means[:, order[di:]],
-        regression=l_oi @ whiten,
+        regression=jnp.matmul(l_oi, whiten, precision=HIGHEST),
         cov_chol=l_oo,
         in_idx=in_idx,
         out_idx=out_idx,
@@ -103,9 +108,9 @@ def _check_query(cond: Conditional, x: jax.Array) -> None:
 def _components(cond: Conditional, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(log posterior weights (K,), component conditional means (K, Do)) for one query (Di,)."""
     diff = x - cond.in_mean
-    z = jnp.einsum("kij,kj->ki", cond.whiten, diff)
+    z = jnp.einsum("kij,kj->ki", cond.whiten, diff, precision=HIGHEST)
     log_w = cond.log_norm - 0.5 * jnp.sum(z * z, axis=-1)
-    means = cond.out_mean + jnp.einsum("koi,ki->ko", cond.regression, diff)
+    means = cond.out_mean + jnp.einsum("koi,ki->ko", cond.regression, diff, precision=HIGHEST)
     return jax.nn.log_softmax(log_w), means
 
 
@@ -113,7 +118,7 @@ def predict(cond: Conditional, x: jax.Array) -> jax.Array:
     """E[y | x] for one query. x (Di,) -> (Do,)."""
     _check_query(cond, x)
     log_w, means = _components(cond, x)
-    return jnp.exp(log_w) @ means
+    return jnp.matmul(jnp.exp(log_w), means, precision=HIGHEST)
 
 
 def predict_cov(cond: Conditional, x: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -125,10 +130,11 @@ def predict_cov(cond: Conditional, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     _check_query(cond, x)
     log_w, means = _components(cond, x)
     w = jnp.exp(log_w)
-    mean = w @ means
+    mean = jnp.matmul(w, means, precision=HIGHEST)
     dev = means - mean
-    within = cond.cov_chol @ jnp.swapaxes(cond.cov_chol, -1, -2)
-    cov = jnp.einsum("k,kij->ij", w, within) + jnp.einsum("k,ki,kj->ij", w, dev, dev)
+    within = jnp.matmul(cond.cov_chol, jnp.swapaxes(cond.cov_chol, -1, -2), precision=HIGHEST)
+    cov = (jnp.einsum("k,kij->ij", w, within, precision=HIGHEST)
+           + jnp.einsum("k,ki,kj->ij", w, dev, dev, precision=HIGHEST))
     return mean, cov
 
 

@@ -44,7 +44,8 @@ def test_patch_layer_is_a_convolution_with_kernel_equal_to_stride():
     conv = jax.lax.conv_general_dilated(x, kernel, (4, 4), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"),
                                         precision="highest")
     expected = jax.nn.relu(conv + dense["bias"])
-    _, inter = enc.apply(params, images, capture_intermediates=True)
+    with jax.default_matmul_precision("highest"):  # not TF32 on GPUs: the check is exact algebra
+        _, inter = enc.apply(params, images, capture_intermediates=True)
     got = inter["intermediates"]["Dense_0"]["__call__"][0]
     np.testing.assert_allclose(np.asarray(jax.nn.relu(got)), np.asarray(expected), atol=1e-5)
 

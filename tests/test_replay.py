@@ -62,11 +62,12 @@ def test_uint8_image_round_trip():
     idx = np.asarray(batch.reward).astype(int)  # rewards identify the slot
     err = np.abs(np.asarray(back) - np.asarray(img)[idx])
     assert err.max() <= 0.5 / 255 + 1e-6
-    # Exactly representable levels come back exactly.
+    # uint8 levels come back as k / 255 to float32 rounding (GPUs may divide by multiplying by
+    # 1 / 255: one ulp).
     levels = jnp.full((1, 2, 8, 8), 37 / 255)
     one = jax.tree.map(lambda x: x[:1], items).replace(obs={"state": jnp.ones((1, 3)), "image": levels})
     buf1 = replay.add(replay.init(1, spec), one)
-    np.testing.assert_array_equal(replay.sample(buf1, key, 1).obs["image"], levels)
+    np.testing.assert_array_max_ulp(np.asarray(replay.sample(buf1, key, 1).obs["image"]), np.asarray(levels), maxulp=1)
 
 
 def test_vmapped_buffers_stay_independent():

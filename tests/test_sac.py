@@ -221,8 +221,9 @@ def test_normalised_policy_ignores_the_state_units():
     agent = sac.init(jax.random.key(1), cfg, STATE_SPEC, 2)
     states = 0.01 * jax.random.normal(jax.random.key(2), (128, 3)) + 0.3
     metres, mm = sac.observe(agent, states), sac.observe(agent, 1000.0 * states)
-    a_m = sac.act(metres, {"state": states[:16]}, jax.random.key(3), True)
-    a_mm = sac.act(mm, {"state": 1000.0 * states[:16]}, jax.random.key(3), True)
+    with jax.default_matmul_precision("highest"):  # TF32 on GPUs is off by ~1e-4 here
+        a_m = sac.act(metres, {"state": states[:16]}, jax.random.key(3), True)
+        a_mm = sac.act(mm, {"state": 1000.0 * states[:16]}, jax.random.key(3), True)
     np.testing.assert_allclose(np.asarray(a_m), np.asarray(a_mm), atol=1e-4)
     # Without normalisation the units matter.
     plain = sac.init(jax.random.key(1), SMALL, STATE_SPEC, 2)
