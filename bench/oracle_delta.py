@@ -31,7 +31,7 @@ from sacgmm_jax import skill as skill_lib  # noqa: E402
 def oracle_action(state, k: int, dim: int, cfg: adapt.DeltaConfig, mean_scale: float) -> jax.Array:
     """(action_dim,) moving every position mean by the true target error (clipped to the box);
     with `cfg.adapt_attractor`, through the attractor shift (the action's last dim entries)."""
-    err = state.info["target_true"] - state.info["target_obs"]
+    err = state.info["target_true"] - state.obs["target"]
     a = jnp.zeros(adapt.action_dim(k, 2 * dim, cfg))
     if cfg.adapt_attractor:
         return a.at[-dim:].set(jnp.clip(err / cfg.attractor_scale, -1.0, 1.0))
