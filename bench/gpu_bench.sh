@@ -5,18 +5,23 @@ set -u
 out=${OUT:-bench/results}/gpu; mkdir -p "$out"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/device.txt"
 run() { echo "== $*"; timeout "${STEP_TIMEOUT:-240}" "$@" 2>&1 | grep -v -i warp | tail -n 14; }
-run python bench/gmr_bench.py --max-queries 1e8 --gmr-max 1e5 --out "$out/gmr_bench_gpu.json"
-run python bench/camera_bench.py --batch 64 --json "$out/camera_bench_gpu.json"
-run python bench/sac_updates.py --seeds 1 8 64 --modes state image --n-updates 20 --out "$out/sac_updates_gpu.json"
-if [ "${TESTS:-1}" = 1 ]; then  # the SAC / GMM tests on the GPU image's jax
-  echo "== pytest"; timeout "${PYTEST_TIMEOUT:-200}" python -m pytest -q -p no:cacheprovider tests/test_sac.py tests/test_replay.py \
-    tests/test_autoencoder.py tests/test_gmr.py tests/test_gmm.py tests/test_adapt.py 2>&1 | tail -n 5 | tee "$out/pytest.txt"
+# Still missing after the 2026-12-15 H100 run (BENCHMARKS.md): lever / door at 1, 1024, 4096 envs,
+# peg at 4096 against its 2M target. The rest was measured then; ALL=1 reruns it.
+for e in lever door; do run python bench/env_bench.py --env $e --batch 1,1024,4096 --json "$out/env_bench_${e}_gpu.json"; done
+run python bench/env_bench.py --env peg --batch 4096 --json "$out/env_bench_peg4096_gpu.json"
+if [ "${ALL:-0}" = 1 ]; then
+  run python bench/gmr_bench.py --max-queries 1e8 --gmr-max 1e5 --out "$out/gmr_bench_gpu.json"
+  run python bench/camera_bench.py --batch 64 --json "$out/camera_bench_gpu.json"
+  run python bench/sac_updates.py --seeds 1 8 64 --modes state image --n-updates 20 --out "$out/sac_updates_gpu.json"
+  run python bench/env_bench.py --env peg --batch 1,64,1024,4096,16384 --json "$out/env_bench_peg_gpu.json"
 fi
-run python bench/env_bench.py --env peg --batch 1,64,1024,4096,16384 --json "$out/env_bench_peg_gpu.json"
-for e in lever door; do run python bench/env_bench.py --env $e --batch 64,4096 --json "$out/env_bench_${e}_gpu.json"; done
-# What is left of a 10-minute call: a short default lever run, for the GPU wall per decision.
+if [ "${TESTS:-1}" = 1 ]; then  # the SAC / GMM tests on the GPU image's jax
+  echo "== pytest"; timeout "${PYTEST_TIMEOUT:-300}" python -m pytest -q -p no:cacheprovider -rf tests/test_sac.py tests/test_replay.py \
+    tests/test_autoencoder.py tests/test_gmr.py tests/test_gmm.py tests/test_adapt.py 2>&1 | tail -n 8 | tee "$out/pytest.txt"
+fi
+# TRAIN=1: with what is left of a 10-minute call, a short lever run (measured 2026-12-15: 169 s).
 left=$(( ${CALL_BUDGET:-570} - SECONDS ))
-if [ "${TRAIN:-1}" = 1 ] && [ "$left" -gt 60 ]; then
+if [ "${TRAIN:-0}" = 1 ] && [ "$left" -gt 60 ]; then
   echo "== train.py lever, 2048 decisions ($left s left)"
   start=$SECONDS
   # Outside $OUT: its checkpoints (the replay buffer) are too big to bring back.
