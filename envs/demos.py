@@ -13,7 +13,6 @@ and zero velocity; `length` says how many entries are real.
 from __future__ import annotations
 
 import functools
-import os
 from pathlib import Path
 
 import jax
@@ -103,17 +102,12 @@ def collect_demos(
     return {"pose": pose, "velocity": velocity, "length": lengths, "target": targets}
 
 
-def save_demos(path: str | Path, demos: dict[str, np.ndarray]) -> None:
-    """Write demos (as returned by `collect_demos`) to an .npz file."""
+def save_demos(path, demos: dict[str, np.ndarray]) -> None:
+    """Write demos (as returned by `collect_demos`) to an .npz file (a path or a binary file)."""
     missing = [k for k in DEMO_KEYS if k not in demos]
     if missing:
         raise ValueError(f"demos lack key(s) {missing}; required: {list(DEMO_KEYS)}")
-    # Written whole, then renamed: processes that share the cache never read a partial file.
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **{k: np.asarray(demos[k]) for k in DEMO_KEYS})
-    os.replace(tmp, path)
+    np.savez(path, **{k: np.asarray(demos[k]) for k in DEMO_KEYS})
 
 
 def load_demos(path: str | Path) -> dict[str, np.ndarray]:

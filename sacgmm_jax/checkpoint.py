@@ -13,7 +13,6 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from sacgmm_jax import distributed
-from sacgmm_jax.distributed import is_key
 
 
 def _flat(tree) -> dict:
@@ -21,7 +20,7 @@ def _flat(tree) -> dict:
     processes' devices, is saved whole, and this orbax / jax pair fails on sharded device arrays
     (no mesh context)."""
     leaves = jax.tree.leaves(tree)
-    return {f"{i:05d}": distributed.fetch(jax.random.key_data(x) if is_key(x) else x)
+    return {f"{i:05d}": distributed.fetch(jax.random.key_data(x) if distributed.is_key(x) else x)
             for i, x in enumerate(leaves) if np.size(x) > 0}
 
 
@@ -32,7 +31,7 @@ def _unflat(flat: dict, template):
         x = flat.get(f"{i:05d}")
         if x is None:
             out.append(t)
-        elif is_key(t):
+        elif distributed.is_key(t):
             out.append(jax.random.wrap_key_data(x, impl=jax.random.key_impl(t)))
         else:
             out.append(x)

@@ -8,6 +8,9 @@ cache directories must be on a filesystem all hosts share.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -48,6 +51,21 @@ def initialize_from_flags(args: argparse.Namespace) -> None:
 def is_main() -> bool:
     """Whether this process writes the outputs."""
     return jax.process_index() == 0
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "wb"):
+    """A file to write `path` through: written whole under a temporary name, then renamed, so
+    processes sharing a cache or an output directory never read a partial file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, mode) as f:
+            yield f
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def is_key(x) -> bool:

@@ -58,7 +58,8 @@ def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
         return demo_lib.load_demos(path)
     demos = demo_lib.collect_demos(env, jax.random.key(cfg.skill.demo_seed), cfg.skill.n_demos)
     path.parent.mkdir(parents=True, exist_ok=True)
-    demo_lib.save_demos(path, demos)
+    with distributed.atomic_write(path) as f:
+        demo_lib.save_demos(f, demos)
     return demos
 
 
@@ -75,8 +76,9 @@ def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_ac
     """Success rate and mean return over `episodes` (in batches of cfg.eval_episodes)."""
     n_batches = math.ceil(episodes / program.cfg.eval_episodes)
     succ, ret = [], []
+    agent_state = distributed.local(agent_state)  # evaluation is process-local
     for i in range(n_batches):
-        out = jax.device_get(program.evaluate(distributed.local(agent_state), jax.random.fold_in(key, i), zero_action))
+        out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action))
         succ.append(out["success"])
         ret.append(out["return"])
     return eval_record(np.concatenate(succ)[:episodes], np.concatenate(ret)[:episodes])
@@ -123,11 +125,14 @@ def env_devices(num_envs: int, devices: int | None = None) -> int:
     """How many devices a run's env batch is split over: the most, up to `devices` (default all),
     that divide num_envs evenly; with several processes, all devices of all of them."""
     if jax.process_count() > 1:
-        if devices is not None or num_envs % jax.device_count():
-            raise ValueError(f"with {jax.process_count()} processes the env batch is split over all "
-                             f"{jax.device_count()} devices: num_envs ({num_envs}) must be a multiple of "
-                             f"{jax.device_count()}, and devices (got {devices}) left unset")
-        return jax.device_count()
+        n = jax.device_count()
+        if devices is not None:
+            raise ValueError(f"with {jax.process_count()} processes the env batch uses all {n} devices; "
+                             f"leave devices unset (got {devices})")
+        if num_envs % n:
+            raise ValueError(f"with {jax.process_count()} processes the env batch is split over all {n} "
+                             f"devices: num_envs ({num_envs}) must be a multiple of {n}")
+        return n
     available = jax.device_count() if devices is None else min(devices, jax.device_count())
     if available < 1:
         raise ValueError(f"devices must be >= 1, got {devices}")

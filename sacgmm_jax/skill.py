@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import jax
@@ -18,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from sacgmm_jax import distributed
 from sacgmm_jax import gmm as gmm_lib
 from sacgmm_jax import gmr, seds
 
@@ -117,9 +117,7 @@ def fit_skill_cached(key: jax.Array, demos: dict, cfg: SkillConfig, cache_dir: s
             )
     skill, _ = fit_skill(key, demos, cfg)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # renamed when whole (shared caches)
-    with open(tmp, "wb") as f:
+    with distributed.atomic_write(path) as f:
         np.savez(f, log_priors=np.asarray(skill.gmm.log_priors), means=np.asarray(skill.gmm.means),
                  chol=np.asarray(skill.gmm.chol), goal_offset=np.asarray(skill.goal_offset))
-    os.replace(tmp, path)
     return skill

@@ -175,9 +175,8 @@ def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: di
         "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "processes": jax.process_count(),
     }
     # summary.json is the run's done marker: written last, atomically.
-    tmp = d / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(d / "summary.json")
+    with distributed.atomic_write(d / "summary.json", "w") as f:
+        f.write(json.dumps(summary, indent=2))
 
 
 def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
