@@ -5,11 +5,10 @@ set -u
 out=${OUT:-bench/results}/gpu; mkdir -p "$out"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/device.txt"
 run() { echo "== $*"; timeout "${STEP_TIMEOUT:-240}" "$@" 2>&1 | grep -v -i warp | tail -n 14; }
-# Still missing after the 2026-12-15 H100 run (BENCHMARKS.md): lever / door at 1, 1024, 4096 envs,
-# peg at 4096 against its 2M target. The rest was measured then; ALL=1 reruns it.
-for e in lever door; do run python bench/env_bench.py --env $e --batch 1,1024,4096 --json "$out/env_bench_${e}_gpu.json"; done
-run python bench/env_bench.py --env peg --batch 4096 --json "$out/env_bench_peg4096_gpu.json"
+# Every figure of BENCHMARKS.md has been measured on an H100 or H200 (2026-12-15/16); ALL=1
+# reruns them. By default: the tests below, and TRAIN=1 a short training run.
 if [ "${ALL:-0}" = 1 ]; then
+  for e in lever door; do run python bench/env_bench.py --env $e --batch 1,1024,4096 --json "$out/env_bench_${e}_gpu.json"; done
   run python bench/gmr_bench.py --max-queries 1e8 --gmr-max 1e5 --out "$out/gmr_bench_gpu.json"
   run python bench/camera_bench.py --batch 64 --json "$out/camera_bench_gpu.json"
   run python bench/sac_updates.py --seeds 1 8 64 --modes state image --n-updates 20 --out "$out/sac_updates_gpu.json"

@@ -26,12 +26,14 @@ def main():
     p.add_argument("--steps", default="4096")
     p.add_argument("--seed", default="0")
     p.add_argument("--out", required=True)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key")
     args = p.parse_args()
-    cfg, _ = train.parse(["--env", args.env, "--steps", args.steps, "--seed", args.seed, "--no-sensor"])
+    cfg, _ = train.parse(["--env", args.env, "--steps", args.steps, "--seed", args.seed, "--no-sensor"]
+                        + [a for kv in args.set for a in ("--set", kv)])
     sensor_obs = agents.sac_obs
 
-    def privileged_obs(env, state, with_image):
-        obs = sensor_obs(env, state, with_image)
+    def privileged_obs(env, state, with_image, *args):
+        obs = sensor_obs(env, state, with_image, *args)
         error = state.info["target_true"] - state.obs["target"]
         return {**obs, "state": jnp.concatenate([obs["state"], error])}
 

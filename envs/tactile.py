@@ -5,16 +5,21 @@ shows the object's imprint, so the raw imprint is never "blank". Such sensors ar
 *reference frame* taken at grasp time and the difference image as the signal; that is what this
 module returns. The imprint is a grid of short `mjx.ray` casts per pad (taxels), each starting
 `gel` behind the pad's contact face and pointing inwards, seeing only the object's geom group:
-the hit distance is the depth of the object surface in the gel. The image is
+the hit distance is the depth of the object surface in the gel. The image is the positive
+part of the indentation change,
 
-    clip((|depth - depth_reference| - deadband) / scale, 0, 1),
+    clip((depth_reference - depth - deadband) / scale, 0, 1),
 
-where a miss counts as the far end of the ray. Free space (the object sitting in its nominal
-grasp) gives exact zeros. When the object is pushed against something, its pose in the grasp
-changes (see the compliant mount in `envs/peg.py`) and the image shows where its edges moved
-and how its faces tilted; contacts on opposite sides tilt and shift it in opposite directions,
-so they give mirrored images. The reference is computed once from the nominal configuration
-with C `mj_ray`, which agrees with `mjx.ray` to ~1e-7 m (far below the deadband).
+where a miss counts as the far end of the ray: what the pad feels pressed harder than at grasp
+time, as a clipped difference frame of a gel sensor shows (where the object recedes the frame
+goes dark). Free space (the object sitting in its nominal grasp) gives exact zeros. When the
+object is pushed against something, its pose in the grasp changes (see the compliant mount in
+`envs/peg.py`) and the image shows where its edges moved and how its faces tilted. Keeping the
+sign matters: a shift toward one pad presses that pad and relieves the other, and an edge that
+moves out over the pad lights up where one that moves in does not, so contacts on opposite sides
+give opposite images (an absolute difference made them look alike). The reference is computed
+once from the nominal configuration with C `mj_ray`, which agrees with `mjx.ray` to ~1e-7 m
+(far below the deadband).
 """
 from __future__ import annotations
 
@@ -64,9 +69,9 @@ class TactileSensor:
         return jnp.where((dist < 0) | (dist > self.reach), self.reach, dist)
 
     def image(self, m: mjx.Model, d: mjx.Data) -> jax.Array:
-        """Difference image (P, H, W) float32 in [0, 1]; zeros where the data is not finite."""
-        change = jnp.abs(self.depth(m, d) - self.reference)
-        img = jnp.clip((change - self.deadband) / self.scale, 0.0, 1.0)
+        """Pressed-harder image (P, H, W) float32 in [0, 1]; zeros where the data is not finite."""
+        pressed = self.reference - self.depth(m, d)
+        img = jnp.clip((pressed - self.deadband) / self.scale, 0.0, 1.0)
         return jnp.where(jnp.isfinite(img), img, 0.0).astype(jnp.float32)
 
 

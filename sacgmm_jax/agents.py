@@ -49,12 +49,17 @@ def make_spec(name: str, window: int, delta: adapt.DeltaConfig, residual_scale: 
     return AgentSpec(name, 1, dim, delta, residual_scale)
 
 
-def sac_obs(env: MjxEnv, state: State, with_image: bool) -> dict[str, jax.Array]:
+def sac_obs(env: MjxEnv, state: State, with_image: bool, time_aware: bool = False) -> dict[str, jax.Array]:
     """What SAC sees: the pose relative to the observed target (as the original code), the pose
     itself (the paper's robot pose: with it, a sensor that sees the true object can reveal the
-    target's observation error), and the sensor image."""
+    target's observation error), with `time_aware` the fraction of the episode left, and the
+    sensor image."""
     pose = state.obs["pose"]
-    obs = {"state": jnp.concatenate([pose - state.obs["target"], pose])}
+    parts = [pose - state.obs["target"], pose]
+    if time_aware:
+        left = 1.0 - state.info["step"].astype(jnp.float32) / env.config.episode_steps
+        parts.append(left[None])
+    obs = {"state": jnp.concatenate(parts)}
     if with_image:
         obs["image"] = env.sensor_image(state)
     return obs

@@ -49,6 +49,13 @@ class TrainConfig:
     reward_scale: float = 100.0    # stored reward = scale x env reward (the original code: 100 x success)
     episode_steps: int = 300
     image_size: int = 64
+    # The fraction of the episode left in the SAC state, and the time limit treated as terminal
+    # (Pardo et al., "Time Limits in Reinforcement Learning", 2018). Without it the critic sees no
+    # clock, bootstraps through the limit and values a state by whether it would *ever* succeed:
+    # Q ran to ~90 at 40-50% success on the lever and peg, leaving almost no advantage between
+    # a correction that succeeds now and one that never does within the episode. Off here (the
+    # paper's state), on in configs/agents/*.yaml (BENCHMARKS.md, "Time-aware critic").
+    time_aware: bool = False
     # The same SAC for every agent. Departures from the paper's settings, measured on the lever
     # (notes in BENCHMARKS.md): a standardised state vector (poses in metres vary by ~1 cm where
     # it matters; unscaled, the learned policy ignored them and played one constant action), a
@@ -143,7 +150,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
     cpu_unroll = with_image and not cfg.sac.encoder_patches and jax.default_backend() == "cpu"
 
     def obs_of(s):
-        return agents.sac_obs(env, s, with_image)
+        return agents.sac_obs(env, s, with_image, cfg.time_aware)
 
     def obs_spec():
         s = jax.eval_shape(env.reset, jax.random.key(0))
@@ -157,6 +164,10 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
     def step_all(env_state, action, settings):
         scales = None if settings is None else settings.delta_scales
         return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a, scales))(env_state, action)
+
+    def terminal(s):
+        # Time-aware: the episode clock is in the state, so the time limit is a true terminal.
+        return s.terminated | s.truncated if cfg.time_aware else s.terminated
 
     def reset_all(keys, settings):
         return jax.vmap(lambda k: _reset(env, k, settings))(keys)
@@ -181,7 +192,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         done = env_state.done
         transition = replay.Transition(
             obs=ts.obs, action=action, reward=cfg.reward_scale * info["reward"], next_obs=next_obs,
-            terminated=env_state.terminated, truncated=env_state.truncated,
+            terminated=terminal(env_state), truncated=env_state.truncated,
         )
         buffer = replay.add(ts.buffer, transition)
         env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k, ts.settings))(
@@ -255,7 +266,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
                 a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
                 s2, info = step_all(s, a, ts.settings)
                 t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"],
-                                      next_obs=jax.vmap(obs_of)(s2), terminated=s2.terminated,
+                                      next_obs=jax.vmap(obs_of)(s2), terminated=terminal(s2),
                                       truncated=s2.truncated)
                 return (s2, done | s2.done), (t, ~done)
 

@@ -252,6 +252,10 @@ def test_tactile_sees_rim_contact_and_its_side(fns, contact_rollout):
     # the +x and -x pushes are mirror images of each other along the pad's x axis
     differ, mirrored = np.abs(img[1] - img[2]).mean(), np.abs(img[1] - img[2][..., ::-1]).mean()
     assert differ > 0.02 and differ > 2 * mirrored
+    # the +y push moves the peg toward one pad: that pad is pressed, the other relieved, so the
+    # two channels differ (an absolute-difference image showed both alike and hid the side)
+    pressed = img[3].reshape(2, -1).sum(-1)
+    assert pressed.max() > 2 * pressed.min(), pressed
 
 
 def test_image_every_refreshes_on_schedule(contact_rollout):

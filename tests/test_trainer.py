@@ -102,3 +102,27 @@ def test_nan_loss_stops_with_message_and_keeps_checkpoint(lever_program, tmp_pat
     from sacgmm_jax import checkpoint
 
     assert checkpoint.manager(tmp_path / "checkpoints").latest_step() == 2
+
+
+@pytest.mark.parametrize("time_aware", [False, True])
+def test_time_aware_state_and_time_limit_terminal(skill, time_aware):
+    """With time_aware the SAC state ends with the fraction of the episode left and a time-limit
+    transition is stored as terminal; without, the state has no clock and the limit bootstraps."""
+    from point_env import PointEnv
+
+    cfg = tiny_cfg("point", "sacgmm", sensor=False, episode_steps=8, window=4, time_aware=time_aware,
+                   num_envs=4, chunk_iterations=3, noise=0.05)
+    program = trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
+    ts = program.collect_chunk(program.init(jax.random.key(0)))[0]
+    n = int(ts.buffer.size)
+    b = jax.device_get(ts.buffer.data)
+    state, nxt = b.obs["state"][:n], b.next_obs["state"][:n]
+    assert state.shape[-1] == 6 + time_aware
+    truncated, terminated = b.truncated[:n], b.terminated[:n]
+    assert truncated.any()  # 8-step episodes, 4-step windows, 12 steps per env
+    if time_aware:
+        np.testing.assert_allclose(state[:4, -1], 1.0)           # first decision of each episode
+        np.testing.assert_allclose(nxt[truncated, -1], 0.0)      # the limit's next state: no time left
+        assert terminated[truncated].all()
+    else:
+        assert not terminated[truncated].any()

@@ -20,3 +20,5 @@ delta:
   adapt_attractor: true
   attractor_scale: 0.02
   stable: true
+# The episode clock in the SAC state, the time limit terminal (TrainConfig.time_aware).
+time_aware: true

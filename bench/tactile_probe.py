@@ -1,0 +1,136 @@
+"""Does the peg's tactile image reveal the target's observation error? A supervised probe.
+
+SAC-GMM on the peg sees a blank tactile image until the peg touches the board, so the question
+is what the image says *at the decisions where it is not blank*. This rolls out the base skill
+(zero SAC action, noise 1 cm) and records, at every decision boundary, the SAC observation
+(state vector and tactile image, as the trainer builds it) and the error the policy would have
+to undo, true minus observed target. A small regressor (the SAC patch encoder + an MLP head) is
+trained on it, and the held-out RMSE per axis is reported separately for contact decisions
+(non-blank image) and free-space ones, against the 10 mm noise.
+
+    python bench/tactile_probe.py --episodes 1024 --steps 3000 --json out.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import train  # noqa: E402
+from sacgmm_jax import agents, autoencoder as ae, run, skill as skill_lib  # noqa: E402
+
+
+class Probe(nn.Module):
+    image: bool = True
+
+    @nn.compact
+    def __call__(self, image, state):
+        x = state
+        if self.image:
+            x = jnp.concatenate([ae.Encoder(latent_dim=50)(image), x], -1)
+        for _ in range(2):
+            x = nn.relu(nn.Dense(256)(x))
+        return nn.Dense(3)(x)
+
+
+def collect(program, episodes: int, decisions: int, batch: int = 128) -> dict:
+    env, spec, skill = program.env, program.spec, program.skill
+    base = skill_lib.condition(skill.gmm)
+    step = jax.jit(jax.vmap(lambda s: agents.decision(env, spec, skill, base, s, jnp.zeros(1))[0]))
+    obs_of = jax.jit(jax.vmap(lambda s: agents.sac_obs(env, s, True)))
+    reset = jax.jit(jax.vmap(env.reset))
+    out = {"image": [], "state": [], "error": [], "live": [], "decision": []}
+    for i in range(episodes // batch):
+        s = reset(jax.random.split(jax.random.key(1000 + i), batch))
+        done = np.zeros(batch, bool)
+        for t in range(decisions):
+            obs = obs_of(s)
+            out["image"].append(np.asarray(obs["image"], np.float16))
+            out["state"].append(np.asarray(obs["state"]))
+            out["error"].append(np.asarray(s.info["target_true"] - s.obs["target"]))
+            out["live"].append(~done)
+            out["decision"].append(np.full(batch, t))
+            s = step(s)
+            done |= np.asarray(s.done)
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def fit(data, idx_fit, idx_test, use_image: bool, steps: int, sd) -> np.ndarray:
+    net = Probe(image=use_image)
+    img = data["image"]
+    st = data["state"] / data["state"][idx_fit].std(0)
+    y = data["error"] / sd
+    params = net.init(jax.random.key(0), img[:2].astype(np.float32), st[:2])
+    opt = optax.adam(1e-3)
+    opt_state = opt.init(params)
+
+    @jax.jit
+    def update(params, opt_state, image, state, target):
+        loss, grad = jax.value_and_grad(lambda q: jnp.mean((net.apply(q, image, state) - target) ** 2))(params)
+        updates, opt_state = opt.update(grad, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss
+
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        b = rng.choice(idx_fit, 128)
+        params, opt_state, _ = update(params, opt_state, img[b].astype(np.float32), st[b], y[b])
+    apply = jax.jit(net.apply)
+    pred = np.concatenate([np.asarray(apply(params, img[c].astype(np.float32), st[c]))
+                           for c in np.array_split(idx_test, max(1, len(idx_test) // 512))])
+    return pred * sd
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=1024)
+    p.add_argument("--decisions", type=int, default=10)
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--json", default=None)
+    p.add_argument("--save", default=None, help="also write the collected samples (npz)")
+    args = p.parse_args()
+    cfg, _ = train.parse(["--env", "peg", "--agent", "gmm"])
+    t0 = time.perf_counter()
+    program = run.prepare(cfg)
+    data = collect(program, args.episodes, args.decisions)
+    if args.save:
+        np.savez_compressed(args.save, **data)
+    contact = data["image"].reshape(len(data["image"]), -1).max(-1) > 0
+    live = data["live"]
+    n = len(live)
+    ep_id = (np.arange(n) // (128 * args.decisions)) * 128 + np.arange(n) % 128
+    test_ep = ep_id % 5 == 0  # 20% of episodes held out
+    idx_fit = np.flatnonzero(live & ~test_ep)
+    sd = data["error"][idx_fit].std(0)
+    result = {"episodes": args.episodes, "decisions": args.decisions, "steps": args.steps, "noise_std_mm": (1000 * sd).round(2).tolist(),
+              "live_decisions": int(live.sum()), "contact_fraction_of_live": round(float(contact[live].mean()), 3)}
+    per_decision = [round(float(contact[live & (data["decision"] == t)].mean()), 3) for t in range(args.decisions)]
+    result["contact_fraction_by_decision"] = per_decision
+    for use_image in (True, False):
+        idx_test = np.flatnonzero(live & test_ep)
+        pred = fit(data, idx_fit, idx_test, use_image, args.steps, sd)
+        err = pred - data["error"][idx_test]
+        c = contact[idx_test]
+        name = "image+state" if use_image else "state only"
+        result[name] = {
+            "rmse_mm_contact": (1000 * np.sqrt((err[c] ** 2).mean(0))).round(2).tolist(),
+            "rmse_mm_free": (1000 * np.sqrt((err[~c] ** 2).mean(0))).round(2).tolist(),
+        }
+        print(name, result[name], flush=True)
+    result["wall_s"] = round(time.perf_counter() - t0, 1)
+    result["device"] = jax.devices()[0].device_kind
+    print(json.dumps(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
