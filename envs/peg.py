@@ -19,7 +19,7 @@ real grasp would let go), the episode fails ("lost"). The velocity actuators cap
 
 Observations: "pose" the nominal peg-tip position (gripper position + fixed grasp offset, i.e.
 proprioception; the true tip moves with the mount), "target" the hole centre at the rim crest
-plus N(0, target_noise) per axis drawn at reset, "image" the (2, S, S) tactile difference image
+plus N(0, target_noise) per axis drawn at reset, "image" the (2, S, S) tactile pressed-harder image
 of `envs.tactile`. `step` refreshes the image every `image_every` steps (0: never; the caller
 uses `sensor_image` / `with_image`, as SAC-GMM needs one frame every N = 32 steps).
 
