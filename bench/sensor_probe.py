@@ -5,7 +5,7 @@ This trains the SAC image encoder (default patch encoder, latent 16) plus a smal
 regression, to predict the true target relative to the gripper from the sensor image and the
 gripper pose at reset, and reports the held-out RMSE per axis against the spread of the target
 and the 10 mm observation noise. (Peg tactile images are blank until contact, so the probe is
-for the cameras: lever depth, door RGB.)
+for the cameras: lever depth, door RGB; `bench/tactile_probe.py` probes the peg at its contacts.)
 
     python bench/sensor_probe.py --env lever --episodes 2048 --steps 3000
 """
