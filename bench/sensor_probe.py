@@ -47,6 +47,27 @@ def collect(env, n: int, batch: int = 256):
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
+def fit_regressor(net: nn.Module, image: np.ndarray, side: np.ndarray, y: np.ndarray, fit_idx: np.ndarray,
+                  steps: int, batch: int = 128):
+    """Params of `net(image, side)` fitted to `y` by Adam (1e-3) on the mean squared error, each
+    step on `batch` rows drawn from `fit_idx`."""
+    params = net.init(jax.random.key(0), image[:2].astype(np.float32), side[:2])
+    opt = optax.adam(1e-3)
+    opt_state = opt.init(params)
+
+    @jax.jit
+    def step(params, opt_state, image, side, target):
+        loss, grad = jax.value_and_grad(lambda q: jnp.mean((net.apply(q, image, side) - target) ** 2))(params)
+        updates, opt_state = opt.update(grad, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss
+
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        b = rng.choice(fit_idx, batch)
+        params, opt_state, _ = step(params, opt_state, image[b].astype(np.float32), side[b], y[b])
+    return params
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="lever", choices=["lever", "door"])
@@ -63,20 +84,7 @@ def main() -> None:
     y = (rel - mu) / sd
     n_fit = len(y) - args.held_out
     net = Probe()
-    params = net.init(jax.random.key(0), data["image"][:2], data["pose"][:2])
-    opt = optax.adam(1e-3)
-    opt_state = opt.init(params)
-
-    @jax.jit
-    def step(params, opt_state, image, pose, target):
-        loss, grad = jax.value_and_grad(lambda q: jnp.mean((net.apply(q, image, pose) - target) ** 2))(params)
-        updates, opt_state = opt.update(grad, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, loss
-
-    rng = np.random.default_rng(0)
-    for _ in range(args.steps):
-        idx = rng.integers(0, n_fit, 128)
-        params, opt_state, _ = step(params, opt_state, data["image"][idx], data["pose"][idx], y[idx])
+    params = fit_regressor(net, data["image"], data["pose"], y, np.arange(n_fit), args.steps)
     pred = np.asarray(net.apply(params, data["image"][n_fit:], data["pose"][n_fit:])) * sd + mu
     rmse = 1000 * np.sqrt(((pred - rel[n_fit:]) ** 2).mean(0))
     result = {"env": args.env, "episodes": args.episodes, "steps": args.steps,

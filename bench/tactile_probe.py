@@ -22,11 +22,12 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train  # noqa: E402
 from sacgmm_jax import agents, autoencoder as ae, run, skill as skill_lib  # noqa: E402
+from sensor_probe import fit_regressor  # noqa: E402
 
 
 class Probe(nn.Module):
@@ -69,20 +70,7 @@ def fit(data, idx_fit, idx_test, use_image: bool, steps: int, sd) -> np.ndarray:
     img = data["image"]
     st = data["state"] / data["state"][idx_fit].std(0)
     y = data["error"] / sd
-    params = net.init(jax.random.key(0), img[:2].astype(np.float32), st[:2])
-    opt = optax.adam(1e-3)
-    opt_state = opt.init(params)
-
-    @jax.jit
-    def update(params, opt_state, image, state, target):
-        loss, grad = jax.value_and_grad(lambda q: jnp.mean((net.apply(q, image, state) - target) ** 2))(params)
-        updates, opt_state = opt.update(grad, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, loss
-
-    rng = np.random.default_rng(0)
-    for _ in range(steps):
-        b = rng.choice(idx_fit, 128)
-        params, opt_state, _ = update(params, opt_state, img[b].astype(np.float32), st[b], y[b])
+    params = fit_regressor(net, img, st, y, idx_fit, steps)
     apply = jax.jit(net.apply)
     pred = np.concatenate([np.asarray(apply(params, img[c].astype(np.float32), st[c]))
                            for c in np.array_split(idx_test, max(1, len(idx_test) // 512))])
