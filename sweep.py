@@ -3,6 +3,7 @@
     python sweep.py configs/sweeps/table2.yaml
     python sweep.py configs/sweeps/tiny.yaml --out /tmp/tiny --set num_envs=4
     python sweep.py configs/sweeps/table1.yaml --memory-limit 16GiB
+    python sweep.py configs/sweeps/table1.yaml --only env=lever --only agent=sacgmm,gmm
 
 Writes per-run metrics under OUT/cells/, and OUT/table.md and OUT/curves.png (default OUT:
 results/<spec name>). Run the same command again to resume an interrupted sweep: finished runs
@@ -23,6 +24,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default results/<spec name>)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config key for every run, on top of the spec's base (YAML value)")
+    p.add_argument("--only", action="append", default=[], metavar="AXIS=V1,V2",
+                   help="run only the runs with these axis values (repeatable), e.g. --only env=lever "
+                        "--only agent=sacgmm,gmm; the table shows every finished run")
     p.add_argument("--memory-limit", dest="memory_limit",
                    help="usable memory per device, e.g. 16GiB (default: the device's free memory, or host RAM)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
@@ -41,6 +45,12 @@ def main(argv: list[str] | None = None) -> int:
         if not eq:
             parser.error(f"--set expects KEY=VALUE, got {item!r}")
         overrides[key.strip()] = yaml.safe_load(value)
+    only: dict[str, list] = {}
+    for item in args.only:
+        axis, eq, values = item.partition("=")
+        if not eq or not values:
+            parser.error(f"--only expects AXIS=V1[,V2...], got {item!r}")
+        only.setdefault(axis.strip(), []).extend(yaml.safe_load(v) for v in values.split(","))
     import jax
 
     from sacgmm_jax import distributed
@@ -54,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         spec = sweep.SweepSpec.load(args.spec, overrides)
         out = args.out or f"results/{spec.name}"
-        result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit)
+        result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
+                                     only=only)
     except ValueError as e:
         parser.error(str(e))
     if not distributed.is_main():

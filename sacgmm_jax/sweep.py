@@ -265,6 +265,24 @@ def expand(spec: SweepSpec) -> list[Cell]:
     return cells
 
 
+def select(spec: SweepSpec, cells: list[Cell], only: dict[str, list]) -> list[Run]:
+    """The runs of `cells` whose axis values match `only` (axis name -> allowed values; a run
+    passes if, for every axis named, its value is one of those given). Empty `only`: every run."""
+    for axis, values in only.items():
+        if axis not in spec.axes:
+            raise ValueError(f"--only names {axis!r}, not an axis of sweep {spec.name!r}; its axes: {list(spec.axes)}")
+        if _is_bundle(spec.axes[axis]):
+            raise ValueError(f"--only cannot select on bundle axis {axis!r}; select on another axis")
+        missing = [v for v in values if v not in spec.axes[axis]]
+        if missing or not values:
+            raise ValueError(f"--only {axis}: value(s) {missing or values} not on the axis; its values: "
+                             f"{list(spec.axes[axis])}")
+    picked = [r for c in cells for r in c.runs if all(r.values[a] in vs for a, vs in only.items())]
+    if not picked:
+        raise ValueError(f"--only {only} matches no run of sweep {spec.name!r}")
+    return picked
+
+
 def config_value(cfg, key: str) -> Any:
     """The value of a dotted key ("sac.actor_lr") in a config."""
     for part in key.split("."):

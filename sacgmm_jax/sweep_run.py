@@ -198,22 +198,25 @@ def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
 
 def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
               progress: bool = True, memory_limit: str | None = None,
-              stop_after_chunks: int | None = None) -> dict:
+              stop_after_chunks: int | None = None, only: dict[str, list] | None = None) -> dict:
     """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
 
     prepare(cfg) -> trainer.Program builds a cell's program (default run.prepare: env, demos,
-    skill). stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group
-    counting as one (to test resuming).
+    skill). only (axis -> values, see sweep.select) runs just the matching runs, to split a
+    sweep over several calls or machines; the table still shows every finished run.
+    stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group counting as
+    one (to test resuming).
     Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
     """
     prepare = prepare or run_lib.prepare
     out = Path(out_dir)
     cells = sweep.expand(spec)
+    selected = sweep.select(spec, cells, only or {})
     if distributed.is_main():
         out.mkdir(parents=True, exist_ok=True)
         (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
-    pending = [(c, [r for r in c.runs if not _is_done(out, c, r)]) for c in cells]
-    n_runs = sum(len(c.runs) for c in cells)
+    pending = [(c, [r for r in c.runs if r in selected and not _is_done(out, c, r)]) for c in cells]
+    n_runs = len(selected)
     n_pending = sum(len(p) for _, p in pending)
     mesh = Mesh(np.array(jax.devices()), ("runs",))
     per_device, source = memory.device_budget(memory_limit)
@@ -224,7 +227,7 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
     if progress and distributed.is_main():
         from tqdm import tqdm
 
-        total = sum(_budget(r.cfg) for c in cells for r in c.runs)
+        total = sum(_budget(r.cfg) for r in selected)
         done = total - sum(_budget(r.cfg) for _, p in pending for r in p)
         bar = tqdm(total=total, initial=done, unit="dec", dynamic_ncols=True, desc=spec.name)
     chunks = {"n": 0}

@@ -160,6 +160,23 @@ def test_changed_spec_in_same_out_dir_is_an_error(swept):
         sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
 
 
+def test_only_runs_the_selected_runs(point, tmp_path):
+    calls = []
+    spec = sweep.SweepSpec.from_dict(SPEC)
+    result = sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+                                 only={"agent": ["gmm"], "seed": [1]})
+    assert [c.agent for c in calls] == ["gmm"] and result["runs"] == 2
+    done = sorted(p.parent.name for p in (tmp_path / "cells").rglob("*/summary.json") if p.parent.parent.name != "cells")
+    assert done == sorted(r.name for r in sweep.expand(spec)[0].runs if r.values["seed"] == 1)
+    assert "(n=2)" in (tmp_path / "table.md").read_text()
+    cells = sweep.expand(spec)
+    for only, message in [({"env": ["point"]}, r"--only names 'env', not an axis of sweep 'point'; its axes"),
+                          ({"setting": [0]}, r"cannot select on bundle axis 'setting'"),
+                          ({"agent": ["ppo"]}, r"--only agent: value\(s\) \['ppo'\] not on the axis")]:
+        with pytest.raises(ValueError, match=message):
+            sweep.select(spec, cells, only)
+
+
 @pytest.mark.parametrize("processes", [1, 2])
 def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path, processes):
     """4 devices in one process, or 2 processes ("hosts") of 2 devices each."""
