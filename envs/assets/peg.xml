@@ -3,7 +3,7 @@
      Lengths in m. Geometry that PegConfig controls (clearance, rim radius) is rewritten by
      envs/peg.py through MjSpec; the numbers here are the defaults.
      All geoms have contype = conaffinity = 0: only the explicit <pair>s below collide, which keeps
-     MJX's per-step contact slots to 24 (box-box 4 each, capsule-box 2 each). -->
+     MJX's per-step contact slots to 24 (box-box 4 each, capsule-box 2 each), 48 constraint rows. -->
 <mujoco model="peg">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0041667" iterations="4" ls_iterations="6" cone="pyramidal" integrator="implicitfast">
@@ -79,10 +79,13 @@
   </worldbody>
 
   <contact>
-    <pair geom1="peg" geom2="wall_px" condim="3" friction="0.3 0.3" solref="0.005 1"/>
-    <pair geom1="peg" geom2="wall_nx" condim="3" friction="0.3 0.3" solref="0.005 1"/>
-    <pair geom1="peg" geom2="wall_py" condim="3" friction="0.3 0.3" solref="0.005 1"/>
-    <pair geom1="peg" geom2="wall_ny" condim="3" friction="0.3 0.3" solref="0.005 1"/>
+    <!-- The hole walls and board top are smooth (condim 1): a frictionless pyramidal contact is
+         one constraint row instead of four, so the 16 wall slots cost 16 rows, not 64 (nefc 48).
+         The rim beads, where the peg jams and the pads feel it, keep their friction. -->
+    <pair geom1="peg" geom2="wall_px" condim="1" solref="0.005 1"/>
+    <pair geom1="peg" geom2="wall_nx" condim="1" solref="0.005 1"/>
+    <pair geom1="peg" geom2="wall_py" condim="1" solref="0.005 1"/>
+    <pair geom1="peg" geom2="wall_ny" condim="1" solref="0.005 1"/>
     <pair geom1="peg" geom2="rim_px" condim="3" friction="0.3 0.3" solref="0.005 1"/>
     <pair geom1="peg" geom2="rim_nx" condim="3" friction="0.3 0.3" solref="0.005 1"/>
     <pair geom1="peg" geom2="rim_py" condim="3" friction="0.3 0.3" solref="0.005 1"/>
