@@ -112,7 +112,7 @@ def _layout(table: str, runs: list[dict]):
     model = lambda c: MODELS.get(c.agent, c.agent)
     envs = _envs(runs)
     if table in ("table1", "curve"):
-        paper = PAPER_TABLE1 if table == "table1" else PAPER_DOOR
+        paper = {**PAPER_TABLE1, **PAPER_DOOR}   # a table1-layout sweep may hold the door too
         md = _grid(runs, agent, lambda c: c.env, list(MODELS), envs, MODELS.get,
                    [ENVS.get(e, e) for e in envs], lambda a, e: paper.get((a, e)))
         return md, lambda c: ENVS.get(c.env, c.env), model
