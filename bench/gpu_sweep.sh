@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# One device call: run (part of) a sweep and bring its outputs back as one tarball, because the
+# device tool does not return deep directory trees (cells/<cell>/<run>/ came back empty).
+#
+#   bash bench/gpu_sweep.sh configs/sweeps/sacgmm_vs_gmm.yaml --only env=peg
+#
+# Resumes from results/<name>/ of the working tree (done runs are skipped), writes to a scratch
+# directory, and packs it as $OUT/sweep_<name>.tgz (unpack into results/<name>/ here). The sweep
+# gets SWEEP_TIMEOUT seconds (default 560, inside a 10-minute call); a cell cut by the timeout
+# leaves nothing, the cells before it are in the tarball.
+set -u
+spec=$1; shift
+name=$(python -c "import sys, pathlib, yaml; d = yaml.safe_load(open(sys.argv[1])); print(d.get('name', pathlib.Path(sys.argv[1]).stem))" "$spec")
+work=/tmp/sweep_$name
+mkdir -p "$work" "${OUT:-/tmp}"
+[ -d "results/$name" ] && cp -r "results/$name/." "$work/"
+start=$SECONDS
+timeout "${SWEEP_TIMEOUT:-560}" python sweep.py "$spec" --out "$work" "$@" 2> "${OUT:-/tmp}/sweep_${name}_stderr.log"
+echo "sweep rc=$? after $((SECONDS - start)) s"
+tr '\r' '\n' < "${OUT:-/tmp}/sweep_${name}_stderr.log" | grep -v -i warp | grep -v '^$' | tail -n 3
+tar czf "${OUT:-/tmp}/sweep_$name.tgz" -C "$work" .
+for f in "$work"/cells/*/summary.json; do
+  python -c "import json, sys; s = json.load(open(sys.argv[1])); print(s['cell'], s['done'], '/', s['of'], 'mean', s['mean_success'])" "$f"
+done
