@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import jax
+import mujoco
 import numpy as np
 import yaml
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -49,11 +50,22 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
-    """The env's scripted-expert demos, cached by env config, count and seed."""
+def demo_cache_path(env, cfg: trainer.TrainConfig) -> Path:
+    """Where the demos of `env` are cached: keyed by the env config, the demo count and seed, and
+    the compiled MuJoCo model itself, so that an edited XML never reuses demos of the old one."""
     env_desc = json.dumps(dataclasses.asdict(env.config), sort_keys=True, default=str)
-    tag = hashlib.sha256(f"{cfg.env}|{env_desc}|{cfg.skill.n_demos}|{cfg.skill.demo_seed}".encode()).hexdigest()[:16]
-    path = Path(cfg.cache_dir) / f"demos_{cfg.env}_{tag}.npz"
+    model_hash = ""
+    if getattr(env, "mj_model", None) is not None:   # physics-free test envs have none
+        model = np.zeros(mujoco.mj_sizeModel(env.mj_model), np.uint8)
+        mujoco.mj_saveModel(env.mj_model, None, model)
+        model_hash = hashlib.sha256(model.tobytes()).hexdigest()
+    tag = hashlib.sha256(f"{cfg.env}|{env_desc}|{cfg.skill.n_demos}|{cfg.skill.demo_seed}|{model_hash}".encode())
+    return Path(cfg.cache_dir) / f"demos_{cfg.env}_{tag.hexdigest()[:16]}.npz"
+
+
+def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
+    """The env's scripted-expert demos, cached (demo_cache_path)."""
+    path = demo_cache_path(env, cfg)
     if path.exists():
         return demo_lib.load_demos(path)
     demos = demo_lib.collect_demos(env, jax.random.key(cfg.skill.demo_seed), cfg.skill.n_demos)

@@ -71,3 +71,19 @@ def test_reset_deterministic_noisy_target_sensor_off(name):
     err = np.asarray(a.obs["target"] - a.info["target_true"])
     assert np.all(err != 0) and np.all(np.abs(err) < 0.05)
     assert not np.any(np.asarray(a.obs["image"]))
+
+
+def test_demo_cache_is_keyed_by_the_model(env):
+    """Demos cached for one MuJoCo model are not reused after the model changes (an edited XML)."""
+    from sacgmm_jax import run, trainer
+
+    cfg = trainer.TrainConfig(cache_dir="/tmp/cache")
+    path = run.demo_cache_path(env, cfg)
+    assert path == run.demo_cache_path(env, cfg)
+    old = env.mj_model.geom_size[0].copy()
+    env.mj_model.geom_size[0] *= 1.01
+    try:
+        assert run.demo_cache_path(env, cfg) != path
+    finally:
+        env.mj_model.geom_size[0] = old
+    assert run.demo_cache_path(env, cfg) == path
