@@ -212,10 +212,11 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
     out = Path(out_dir)
     cells = sweep.expand(spec)
     selected = sweep.select(spec, cells, only or {})
+    chosen = {id(r) for r in selected}   # the same Run objects as in cells; no deep config compares
     if distributed.is_main():
         out.mkdir(parents=True, exist_ok=True)
         (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
-    pending = [(c, [r for r in c.runs if r in selected and not _is_done(out, c, r)]) for c in cells]
+    pending = [(c, [r for r in c.runs if id(r) in chosen and not _is_done(out, c, r)]) for c in cells]
     n_runs = len(selected)
     n_pending = sum(len(p) for _, p in pending)
     mesh = Mesh(np.array(jax.devices()), ("runs",))
