@@ -49,13 +49,13 @@ def main() -> None:
         settings = batched.put(settings_lib.stack([settings_lib.RunSettings.from_config(c) for c in cfgs]))
         ts, _ = batched.start(batched.put(np.arange(b, dtype=np.int32)), settings)
         t0 = time.perf_counter()
-        ts, m = batched.train(ts)
+        ts, m = batched.chunk(ts, True)
         jax.block_until_ready(m)
         first = time.perf_counter() - t0
         times, t_end = [], time.perf_counter() + 1.0
         while len(times) < 3 or time.perf_counter() < t_end:
             t0 = time.perf_counter()
-            ts, m = batched.train(ts)
+            ts, m = batched.chunk(ts, True)
             jax.block_until_ready(m)
             times.append(time.perf_counter() - t0)
         chunk = statistics.median(times)

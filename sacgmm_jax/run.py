@@ -152,20 +152,17 @@ def env_devices(num_envs: int, devices: int | None = None) -> int:
 
 
 def _sharded(program: trainer.Program, ts: trainer.TrainState, n_devices: int):
-    """(ts placed on the mesh, collect_chunk, train_chunk) with the env batch split over
-    `n_devices` devices and everything else replicated; the chunks keep that layout."""
+    """(ts placed on the mesh, chunk) with the env batch split over `n_devices` devices and
+    everything else replicated; the chunk keeps that layout."""
     if n_devices == 1:
-        return ts, program.collect_chunk, program.train_chunk
+        return ts, program.chunk
     mesh = Mesh(np.array(jax.devices()[:n_devices]), ("envs",))
     split, rep = NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec())
     layout = jax.tree.map(lambda _: rep, ts).replace(
         env=jax.tree.map(lambda _: split, ts.env), obs=jax.tree.map(lambda _: split, ts.obs))
     ts = distributed.to_global(ts, layout)
 
-    def wrap(chunk):
-        return jax.jit(chunk, in_shardings=(layout,), out_shardings=(layout, rep))
-
-    return ts, wrap(program.collect_chunk), wrap(program.train_chunk)
+    return ts, jax.jit(program.chunk, in_shardings=(layout, rep), out_shardings=(layout, rep))
 
 
 def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
@@ -208,7 +205,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, zero_action=True)
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
     n_devices = env_devices(cfg.num_envs, devices)
-    ts, collect_chunk, train_chunk = _sharded(program, ts, n_devices)
+    ts, chunk = _sharded(program, ts, n_devices)
     if main:
         metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
 
@@ -228,10 +225,11 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     last_eval = next((r["success"] for r in reversed(records) if r["kind"] in ("eval", "baseline")), 0.0)
     while program.spec.learns and int(ts.decisions) < cfg.interactions:
         before, ts_env_steps_before = int(ts.decisions), int(ts.env_steps)
-        chunk_fn = collect_chunk if before < cfg.warmup else train_chunk
+        learn = before >= cfg.warmup
         t_chunk = time.perf_counter()
-        new_ts, metrics = chunk_fn(ts)
-        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+        new_ts, metrics = chunk(ts, learn)
+        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()
+                   if learn or k in trainer.COLLECT_METRICS}
         chunk_s = time.perf_counter() - t_chunk
         bad = _finite(metrics)
         if bad:

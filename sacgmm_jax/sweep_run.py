@@ -69,8 +69,8 @@ class _Batched:
             return ts, {"eval": k_eval, "base": k_base, "final": k_final}
 
         self.start = jax.jit(jax.vmap(start), **out)
-        self.collect = jax.jit(jax.vmap(program.collect_chunk), donate_argnums=0, **out)
-        self.train = jax.jit(jax.vmap(program.train_chunk), donate_argnums=0, **out)
+        # learn is one flag for all runs (unbatched), so the chunk's cond stays a branch.
+        self.chunk = jax.jit(jax.vmap(program.chunk, in_axes=(0, None)), donate_argnums=0, **out)
         self.fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out)
         self._evaluate = jax.jit(jax.vmap(program.evaluate, in_axes=(0, 0, None, 0)), **out)
 
@@ -117,10 +117,10 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
     decisions, steps_before = 0, np.zeros(size, np.int64)
     while program.spec.learns and decisions < cfg.interactions:
         before = decisions
-        chunk = batched.collect if before < cfg.warmup else batched.train
+        learn = before >= cfg.warmup
         t_chunk = time.perf_counter()
-        ts, metrics = chunk(ts)
-        metrics = distributed.fetch(metrics)
+        ts, metrics = batched.chunk(ts, learn)
+        metrics = {k: v for k, v in distributed.fetch(metrics).items() if learn or k in trainer.COLLECT_METRICS}
         counts = distributed.fetch({"decisions": ts.decisions, "env_steps": ts.env_steps, "episodes": ts.episodes,
                          "successes": ts.successes})
         chunk_s = time.perf_counter() - t_chunk

@@ -22,6 +22,10 @@ from sacgmm_jax import skill as skill_lib
 from sacgmm_jax.settings import RunSettings
 
 
+# The metrics of a warm-up chunk (no updates); a training chunk adds the SAC update's.
+COLLECT_METRICS = ("train_reward", "episodes_done", "episodes_succeeded")
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Everything a run needs. `interactions` counts decisions (transitions stored): env steps
@@ -122,8 +126,7 @@ class Program:
     skill: skill_lib.Skill
     with_image: bool
     init: callable
-    collect_chunk: callable
-    train_chunk: callable
+    chunk: callable       # (ts, learn) -> (ts, metrics); learn False while warming up
     evaluate: callable
     add_demos: callable | None
 
@@ -199,10 +202,16 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             env_state, done, jax.random.split(k_reset, n))
         obs = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
                            jax.vmap(obs_of)(env_state), next_obs)
-        metrics = {}
-        if learn:
-            agent_state, metrics = sac.update_from_buffer(agent_state, buffer, k_upd, cfg.updates_per_iteration,
-                                                          unroll=cfg.updates_per_iteration if cpu_unroll else 1)
+        def updated():
+            return sac.update_from_buffer(agent_state, buffer, k_upd, cfg.updates_per_iteration,
+                                          unroll=cfg.updates_per_iteration if cpu_unroll else 1)
+
+        # One program for warm-up and training (a compile less per run): `learn` is a traced flag,
+        # unbatched under a sweep's vmap, so the cond stays a branch and warm-up skips the updates.
+        # Its zero update metrics are dropped by the host (COLLECT_METRICS).
+        _, no_metrics = jax.eval_shape(updated)
+        agent_state, metrics = jax.lax.cond(
+            learn, updated, lambda: (agent_state, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), no_metrics)))
         metrics = {**metrics,
                    "train_reward": jnp.mean(info["reward"]),
                    "episodes_done": jnp.sum(done).astype(jnp.int32),
@@ -215,7 +224,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         )
         return ts, metrics
 
-    def chunk(ts: TrainState, learn: bool):
+    def chunk(ts: TrainState, learn: bool | jax.Array):
         ts, metrics = jax.lax.scan(lambda c, _: iteration(c, learn), ts, None, length=cfg.chunk_iterations,
                                    unroll=cfg.chunk_iterations if cpu_unroll else 1)
         return ts, jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
@@ -284,8 +293,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
     return Program(
         cfg=cfg, env=env, spec=spec, skill=skill, with_image=with_image,
         init=jax.jit(init),
-        collect_chunk=jax.jit(lambda ts: chunk(ts, False)),
-        train_chunk=jax.jit(lambda ts: chunk(ts, True)),
+        chunk=jax.jit(chunk),
         evaluate=jax.jit(evaluate),
         add_demos=add_demos,
     )

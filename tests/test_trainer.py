@@ -48,7 +48,7 @@ def test_one_training_chunk_runs(env_name, agent, skill, request):
     if program.add_demos is not None:
         ts = program.add_demos(ts, jax.random.key(1))
         assert int(ts.buffer.size) > 0
-    ts, metrics = program.train_chunk(ts)
+    ts, metrics = program.chunk(ts, True)
     metrics = jax.device_get(metrics)
     assert int(ts.decisions) == cfg.num_envs
     steps = int(ts.env_steps)
@@ -86,17 +86,17 @@ def test_same_seed_same_metrics_and_resume_equals_uninterrupted(lever_program, t
 def test_nan_loss_stops_with_message_and_keeps_checkpoint(lever_program, tmp_path):
     import dataclasses
 
-    def nan_chunk(ts):
-        ts, metrics = lever_program.train_chunk(ts)
+    def nan_chunk(ts, learn):
+        ts, metrics = lever_program.chunk(ts, learn)
         return ts, {**metrics, "critic_loss": metrics["critic_loss"] * np.nan}
 
     calls = {"n": 0}
 
-    def flaky(ts):
-        calls["n"] += 1
-        return lever_program.train_chunk(ts) if calls["n"] == 1 else nan_chunk(ts)
+    def flaky(ts, learn):
+        calls["n"] += int(learn)
+        return lever_program.chunk(ts, learn) if calls["n"] <= 1 else nan_chunk(ts, learn)
 
-    program = dataclasses.replace(lever_program, train_chunk=flaky)
+    program = dataclasses.replace(lever_program, chunk=flaky)
     with pytest.raises(run_lib.TrainingDiverged, match=r"critic_loss became NaN/inf .* after decision 2"):
         run_lib.run(lever_program.cfg, tmp_path, progress=False, program=program)
     from sacgmm_jax import checkpoint
@@ -113,7 +113,7 @@ def test_time_aware_state_and_time_limit_terminal(skill, time_aware):
     cfg = tiny_cfg("point", "sacgmm", sensor=False, episode_steps=8, window=4, time_aware=time_aware,
                    num_envs=4, chunk_iterations=3, noise=0.05)
     program = trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
-    ts = program.collect_chunk(program.init(jax.random.key(0)))[0]
+    ts = program.chunk(program.init(jax.random.key(0)), False)[0]
     n = int(ts.buffer.size)
     b = jax.device_get(ts.buffer.data)
     state, nxt = b.obs["state"][:n], b.next_obs["state"][:n]
