@@ -84,16 +84,19 @@ def prepare(cfg: trainer.TrainConfig, demos: dict | None = None) -> trainer.Prog
     return trainer.build(cfg, env, skill)
 
 
-def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_action: bool = False) -> dict:
-    """Success rate and mean return over `episodes` (in batches of cfg.eval_episodes)."""
-    n_batches = math.ceil(episodes / program.cfg.eval_episodes)
+def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_action: bool = False,
+              batch: int | None = None) -> dict:
+    """Success rate and mean return over `episodes`, one key each from `key`, run in calls of
+    `batch` episodes (default eval_episodes); the batch size changes no episode."""
+    batch = batch or program.cfg.eval_episodes
+    keys = jax.random.split(key, episodes)
     succ, ret = [], []
     agent_state = distributed.local(agent_state)  # evaluation is process-local
-    for i in range(n_batches):
-        out = jax.device_get(program.evaluate(agent_state, jax.random.fold_in(key, i), zero_action))
+    for i in range(0, episodes, batch):
+        out = jax.device_get(program.evaluate(agent_state, keys[i:i + batch], zero_action))
         succ.append(out["success"])
         ret.append(out["return"])
-    return eval_record(np.concatenate(succ)[:episodes], np.concatenate(ret)[:episodes])
+    return eval_record(np.concatenate(succ), np.concatenate(ret))
 
 
 def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:
@@ -202,7 +205,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     else:
         if program.add_demos is not None:
             ts = program.add_demos(ts, k_demo)
-        base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, zero_action=True)
+        base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, zero_action=True, batch=cfg.final_batch)
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
     n_devices = env_devices(cfg.num_envs, devices)
     ts, chunk = _sharded(program, ts, n_devices)
@@ -261,7 +264,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         return {"stopped_early": True, "decisions": int(ts.decisions)}
 
     final = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes,
-                      zero_action=not program.spec.learns)
+                      zero_action=not program.spec.learns, batch=cfg.final_batch)
     base = next(r for r in records if r["kind"] == "baseline")
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,

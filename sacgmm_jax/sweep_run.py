@@ -72,22 +72,25 @@ class _Batched:
         # learn is one flag for all runs (unbatched), so the chunk's cond stays a branch.
         self.chunk = jax.jit(jax.vmap(program.chunk, in_axes=(0, None)), donate_argnums=0, **out)
         self.fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out)
+        self.split = jax.jit(jax.vmap(jax.random.split, in_axes=(0, None)), static_argnums=1, **out)
         self._evaluate = jax.jit(jax.vmap(program.evaluate, in_axes=(0, 0, None, 0)), **out)
 
     def put(self, tree):
         """Host arrays with a leading run axis, as global arrays sharded over the mesh."""
         return distributed.to_global(tree, jax.tree.map(lambda _: self.sharding, tree))
 
-    def evaluate(self, agent, key, episodes: int, settings, zero_action: bool = False) -> list[dict]:
-        """run._evaluate for every run: the same batches of eval_episodes and keys."""
-        cfg = self.program.cfg
+    def evaluate(self, agent, key, episodes: int, settings, zero_action: bool = False,
+                 batch: int | None = None) -> list[dict]:
+        """run._evaluate for every run: the same episode keys, in calls of `batch` episodes."""
+        batch = batch or self.program.cfg.eval_episodes
+        keys = self.split(key, episodes)
         succ, ret = [], []
-        for i in range(math.ceil(episodes / cfg.eval_episodes)):
-            out = distributed.fetch(self._evaluate(agent, self.fold(key, i), zero_action, settings))
+        for i in range(0, episodes, batch):
+            out = distributed.fetch(self._evaluate(agent, keys[:, i:i + batch], zero_action, settings))
             succ.append(out["success"])
             ret.append(out["return"])
-        succ = np.concatenate(succ, axis=1)[:, :episodes]
-        ret = np.concatenate(ret, axis=1)[:, :episodes]
+        succ = np.concatenate(succ, axis=1)
+        ret = np.concatenate(ret, axis=1)
         return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
 
 
@@ -112,7 +115,8 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
             if diverged[i] is None:
                 records[i].append(rec)
 
-    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, zero_action=True)
+    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, zero_action=True,
+                            batch=cfg.final_batch)
     log([{"kind": "baseline", "decisions": 0, "env_steps": 0, **b} for b in base])
     decisions, steps_before = 0, np.zeros(size, np.int64)
     while program.spec.learns and decisions < cfg.interactions:
@@ -145,7 +149,7 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
         if stop():
             return False
     final = batched.evaluate(ts.agent, keys["final"], cfg.final_eval_episodes, ts.settings,
-                             zero_action=not program.spec.learns)
+                             zero_action=not program.spec.learns, batch=cfg.final_batch)
     env_steps = distributed.fetch(ts.env_steps)
     wall_s = time.perf_counter() - t_start
     if distributed.is_main():

@@ -44,6 +44,11 @@ class TrainConfig:
     eval_every: int = 512          # decisions between evaluations
     eval_episodes: int = 10
     final_eval_episodes: int = 100
+    # Episodes per compiled call of the final and base-GMM evaluations; 0 = eval_episodes. On a
+    # GPU an episode batch costs about the same at 10 or 100 envs (step latency, not throughput),
+    # so the paper's sweep specs evaluate their 100 final episodes in one call; keep it low on
+    # the CPU, where XLA deadlocks at >= 512 envs (runs x batch in a sweep).
+    final_eval_batch: int = 0
     checkpoint_every: int = 2048   # decisions between checkpoints
     residual_scale: float = 0.3    # resgmm: residual = scale * max_speed * action
     demo_episodes: int = 20        # sac: expert episodes put into the buffer first
@@ -81,6 +86,8 @@ class TrainConfig:
                      "checkpoint_every", "episode_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.final_eval_batch < 0:
+            raise ValueError(f"final_eval_batch must be >= 0 (0 = eval_episodes), got {self.final_eval_batch}")
         if self.warmup < 0 or self.demo_episodes < 0:
             raise ValueError(f"warmup and demo_episodes must be >= 0, got {self.warmup}, {self.demo_episodes}")
         if not self.reward_scale > 0:
@@ -89,6 +96,11 @@ class TrainConfig:
             raise ValueError(f"noise must be >= 0, got {self.noise}")
         if self.buffer_capacity < self.num_envs:
             raise ValueError(f"buffer_capacity ({self.buffer_capacity}) must hold one iteration ({self.num_envs})")
+
+    @property
+    def final_batch(self) -> int:
+        """Episodes per call of the final / base-GMM evaluations."""
+        return min(self.final_eval_batch or self.eval_episodes, self.final_eval_episodes)
 
     @property
     def decisions_per_chunk(self) -> int:
@@ -231,12 +243,12 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
     n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
 
-    def evaluate(agent_state: sac.SacState, key: jax.Array, zero_action=False, settings: RunSettings | None = None):
-        """Deterministic episodes, `eval_episodes` in parallel; zero_action=True runs the base GMM
-        (a traced flag, so the base-GMM and agent evaluations share one compile)."""
-        k_reset, k_run = jax.random.split(key)
-        env_state = reset_all(jax.random.split(k_reset, cfg.eval_episodes), settings)
-
+    def evaluate(agent_state: sac.SacState, keys: jax.Array, zero_action=False, settings: RunSettings | None = None):
+        """Deterministic episodes, one per key of `keys` (E,), in parallel; zero_action=True runs
+        the base GMM (a traced flag, so the base-GMM and agent evaluations share one compile per
+        batch size). An episode depends on its key only, not on the batch it runs in."""
+        env_state = reset_all(keys, settings)
+        k_run = jax.random.key(0)  # the deterministic policy draws nothing
         def body(carry, k):
             s, ret, success, done = carry
             obs = jax.vmap(obs_of)(s)
@@ -248,7 +260,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             success = success | (live & info["success"])
             return (s2, ret, success, done | s2.done), None
 
-        z = jnp.zeros(cfg.eval_episodes)
+        z = jnp.zeros(keys.shape[0])
         init = (env_state, z, z.astype(bool), z.astype(bool))
         (_, ret, success, _), _ = jax.lax.scan(body, init, jax.random.split(k_run, n_decisions))
         return {"success": success.astype(jnp.float32), "return": ret}

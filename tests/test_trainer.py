@@ -64,6 +64,23 @@ def test_gmm_agent_only_evaluates(skill, tmp_path):
     assert summary["interactions"] == 0 and summary["final"]["trials"] == cfg.final_eval_episodes
 
 
+def test_evaluation_episodes_do_not_depend_on_the_batch(lever_program):
+    """Each episode follows its own key: 4 episodes in one call of 4 are the same as in two
+    calls of 2 (the final evaluation's batch size, final_eval_batch, is a speed knob only)."""
+    program = lever_program
+    agent = program.init(jax.random.key(0)).agent
+    keys = jax.random.split(jax.random.key(5), 4)
+    whole = jax.device_get(program.evaluate(agent, keys, False))
+    parts = [jax.device_get(program.evaluate(agent, keys[i:i + 2], False)) for i in (0, 2)]
+    for name in ("success", "return"):
+        np.testing.assert_allclose(whole[name], np.concatenate([p[name] for p in parts]), atol=1e-6, err_msg=name)
+    assert run_lib._evaluate(program, agent, jax.random.key(5), 4, batch=4) == \
+        run_lib._evaluate(program, agent, jax.random.key(5), 4, batch=2)
+    assert program.cfg.final_batch == program.cfg.eval_episodes  # 0 = eval_episodes
+    with pytest.raises(ValueError, match="final_eval_batch must be >= 0"):
+        tiny_cfg("lever", "sacgmm", final_eval_batch=-1)
+
+
 def _records(path):
     drop = {"chunk_s", "env_steps_per_s"}
     return [{k: v for k, v in json.loads(line).items() if k not in drop}

@@ -7,6 +7,7 @@ base:
   sensor: true
   interactions: 20480
   final_eval_episodes: 100
+  final_eval_batch: 100    # one call for the 100 final episodes (GPU speed)
 axes:
   agent: [gmm, sac, resgmm, sacgmm]
   env: [door]
