@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import yaml
@@ -84,19 +85,26 @@ def prepare(cfg: trainer.TrainConfig, demos: dict | None = None) -> trainer.Prog
     return trainer.build(cfg, env, skill)
 
 
+def episode_keys(key: jax.Array, n: int) -> jax.Array:
+    """(n,) keys, key i = fold_in(key, i): an episode's key does not depend on n."""
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(n))
+
+
 def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_action: bool = False,
               batch: int | None = None) -> dict:
-    """Success rate and mean return over `episodes`, one key each from `key`, run in calls of
-    `batch` episodes (default eval_episodes); the batch size changes no episode."""
+    """Success rate and mean return over `episodes`, episode i on key fold_in(key, i), run in
+    calls of `batch` episodes (default eval_episodes; the last call padded to a full batch, so
+    one compile): the batch size changes no episode."""
     batch = batch or program.cfg.eval_episodes
-    keys = jax.random.split(key, episodes)
+    n_calls = math.ceil(episodes / batch)
+    keys = episode_keys(key, n_calls * batch)
     succ, ret = [], []
     agent_state = distributed.local(agent_state)  # evaluation is process-local
-    for i in range(0, episodes, batch):
-        out = jax.device_get(program.evaluate(agent_state, keys[i:i + batch], zero_action))
+    for i in range(n_calls):
+        out = jax.device_get(program.evaluate(agent_state, keys[i * batch:(i + 1) * batch], zero_action))
         succ.append(out["success"])
         ret.append(out["return"])
-    return eval_record(np.concatenate(succ), np.concatenate(ret))
+    return eval_record(np.concatenate(succ)[:episodes], np.concatenate(ret)[:episodes])
 
 
 def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:

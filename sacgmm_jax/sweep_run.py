@@ -72,7 +72,7 @@ class _Batched:
         # learn is one flag for all runs (unbatched), so the chunk's cond stays a branch.
         self.chunk = jax.jit(jax.vmap(program.chunk, in_axes=(0, None)), donate_argnums=0, **out)
         self.fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out)
-        self.split = jax.jit(jax.vmap(jax.random.split, in_axes=(0, None)), static_argnums=1, **out)
+        self.episode_keys = jax.jit(jax.vmap(run_lib.episode_keys, in_axes=(0, None)), static_argnums=1, **out)
         self._evaluate = jax.jit(jax.vmap(program.evaluate, in_axes=(0, 0, None, 0)), **out)
 
     def put(self, tree):
@@ -83,14 +83,15 @@ class _Batched:
                  batch: int | None = None) -> list[dict]:
         """run._evaluate for every run: the same episode keys, in calls of `batch` episodes."""
         batch = batch or self.program.cfg.eval_episodes
-        keys = self.split(key, episodes)
+        n_calls = math.ceil(episodes / batch)
+        keys = self.episode_keys(key, n_calls * batch)
         succ, ret = [], []
-        for i in range(0, episodes, batch):
-            out = distributed.fetch(self._evaluate(agent, keys[:, i:i + batch], zero_action, settings))
+        for i in range(n_calls):
+            out = distributed.fetch(self._evaluate(agent, keys[:, i * batch:(i + 1) * batch], zero_action, settings))
             succ.append(out["success"])
             ret.append(out["return"])
-        succ = np.concatenate(succ, axis=1)
-        ret = np.concatenate(ret, axis=1)
+        succ = np.concatenate(succ, axis=1)[:, :episodes]
+        ret = np.concatenate(ret, axis=1)[:, :episodes]
         return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
 
 

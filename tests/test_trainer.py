@@ -64,18 +64,24 @@ def test_gmm_agent_only_evaluates(skill, tmp_path):
     assert summary["interactions"] == 0 and summary["final"]["trials"] == cfg.final_eval_episodes
 
 
-def test_evaluation_episodes_do_not_depend_on_the_batch(lever_program):
+def test_evaluation_episodes_do_not_depend_on_the_batch(skill):
     """Each episode follows its own key: 4 episodes in one call of 4 are the same as in two
     calls of 2 (the final evaluation's batch size, final_eval_batch, is a speed knob only)."""
-    program = lever_program
+    from point_env import PointEnv
+
+    cfg = tiny_cfg("point", "sacgmm", sensor=False, episode_steps=8, window=4, noise=0.05)
+    program = trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
     agent = program.init(jax.random.key(0)).agent
-    keys = jax.random.split(jax.random.key(5), 4)
+    keys = run_lib.episode_keys(jax.random.key(5), 4)
     whole = jax.device_get(program.evaluate(agent, keys, False))
     parts = [jax.device_get(program.evaluate(agent, keys[i:i + 2], False)) for i in (0, 2)]
     for name in ("success", "return"):
         np.testing.assert_allclose(whole[name], np.concatenate([p[name] for p in parts]), atol=1e-6, err_msg=name)
     assert run_lib._evaluate(program, agent, jax.random.key(5), 4, batch=4) == \
         run_lib._evaluate(program, agent, jax.random.key(5), 4, batch=2)
+    # 3 episodes in calls of 2: the last call is padded (no new shape) and cut back to 3.
+    three = run_lib._evaluate(program, agent, jax.random.key(5), 3, batch=2)
+    assert three["trials"] == 3 and three["successes"] == int(whole["success"][:3].sum())
     assert program.cfg.final_batch == program.cfg.eval_episodes  # 0 = eval_episodes
     with pytest.raises(ValueError, match="final_eval_batch must be >= 0"):
         tiny_cfg("lever", "sacgmm", final_eval_batch=-1)
