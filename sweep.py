@@ -30,6 +30,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--memory-limit", dest="memory_limit",
                    help="usable memory per device, e.g. 16GiB (default: the device's free memory, or host RAM)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
+                   help="compile each program at its first call instead of while the previous cell runs")
     from sacgmm_jax import distributed
 
     distributed.add_flags(p)
@@ -65,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         spec = sweep.SweepSpec.load(args.spec, overrides)
         out = args.out or f"results/{spec.name}"
         result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
-                                     only=only)
+                                     only=only, compile_ahead=args.compile_ahead)
     except ValueError as e:
         parser.error(str(e))
     if not distributed.is_main():

@@ -3,8 +3,8 @@
     XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUDNN,CUSTOM_CALL,WHILE,CONDITIONAL \
         python bench/step_latency.py --env peg --batch 64,640 --json out.json
 
-On a GPU a physics step of a small batch costs ~1.1 ms (H100, 2026-12-16) whatever the batch,
-and an evaluation or training chunk is a chain of such steps: that latency, not throughput, sets
+On a GPU a physics step of a 64-env batch costs ~0.75 ms (peg, H100, 2026-12-16: 6.0 ms per
+control step of 8 substeps), and an evaluation or training chunk is a chain of such steps: that latency, not throughput, sets
 a sweep cell's wall time. MJX's constraint solver and line search are data-dependent while loops,
 and XLA:GPU brings each loop's predicate back to the host every iteration; the flags under test
 are the ones that move such loops onto the device (command buffers / CUDA graphs with WHILE and
@@ -57,7 +57,8 @@ def main() -> None:
            "jax": jax.__version__, "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": []}
     for b in (int(x) for x in args.batch.split(",")):
         row = bench_mjx(env, b)
-        row["ms_per_batch_physics_step"] = round(b * env.config.n_substeps / row["physics_steps_per_s"] * 1e3, 4)
+        row["ms_per_batch_env_step"] = round(b / row["env_steps_per_s"] * 1e3, 4)
+        row["ms_per_batch_physics_step"] = round(b / row["physics_steps_per_s"] * 1e3, 4)
         row["repeat_max_qpos_diff"] = repeat_diff(env, b)
         out["rows"].append(row)
         print(json.dumps(row), flush=True)

@@ -85,26 +85,29 @@ def prepare(cfg: trainer.TrainConfig, demos: dict | None = None) -> trainer.Prog
     return trainer.build(cfg, env, skill)
 
 
-def episode_keys(key: jax.Array, n: int) -> jax.Array:
-    """(n,) keys, key i = fold_in(key, i): an episode's key does not depend on n."""
-    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(n))
+def episode_keys(key: jax.Array, first, n: int) -> jax.Array:
+    """(n,) keys, key i = fold_in(key, first + i): an episode's key depends on its index only, not
+    on how the episodes are batched."""
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, first + jnp.arange(n))
+
+
+def in_calls(call, episodes: int, batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-episode (success, return) of `episodes` episodes run in calls of `batch`: call(first)
+    returns host {"success", "return"} of shape (..., batch) for episodes first, first + 1, ...;
+    the last call is padded to a full batch (one compile) and the results cut back."""
+    outs = [call(i * batch) for i in range(math.ceil(episodes / batch))]
+    return tuple(np.concatenate([o[k] for o in outs], axis=-1)[..., :episodes] for k in ("success", "return"))
 
 
 def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_action: bool = False,
               batch: int | None = None) -> dict:
-    """Success rate and mean return over `episodes`, episode i on key fold_in(key, i), run in
-    calls of `batch` episodes (default eval_episodes; the last call padded to a full batch, so
-    one compile): the batch size changes no episode."""
+    """Success rate and mean return over `episodes`, episode i on key fold_in(key, i), in calls
+    of `batch` episodes (default eval_episodes): the batch size changes no episode."""
     batch = batch or program.cfg.eval_episodes
-    n_calls = math.ceil(episodes / batch)
-    keys = episode_keys(key, n_calls * batch)
-    succ, ret = [], []
     agent_state = distributed.local(agent_state)  # evaluation is process-local
-    for i in range(n_calls):
-        out = jax.device_get(program.evaluate(agent_state, keys[i * batch:(i + 1) * batch], zero_action))
-        succ.append(out["success"])
-        ret.append(out["return"])
-    return eval_record(np.concatenate(succ)[:episodes], np.concatenate(ret)[:episodes])
+    succ, ret = in_calls(lambda first: jax.device_get(
+        program.evaluate(agent_state, episode_keys(key, first, batch), zero_action)), episodes, batch)
+    return eval_record(succ, ret)
 
 
 def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:

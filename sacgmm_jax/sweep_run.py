@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
 
@@ -40,6 +41,10 @@ def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
     if not (d / "summary.json").exists():
         return False
     saved = yaml.safe_load((d / "config.yaml").read_text())
+    try:  # keys added to the config since the run finished take their defaults
+        saved = config_lib.to_dict(config_lib.apply_overrides(type(r.cfg)(), config_lib.flatten_mapping(saved)))
+    except ValueError as e:
+        raise ValueError(f"{d} holds a finished run whose config no longer loads: {e}") from None
     if saved != config_lib.to_dict(r.cfg):
         raise ValueError(f"{d} holds a finished run with a different config; the spec changed since it ran: "
                          "use a new output directory (or delete that run)")
@@ -53,11 +58,41 @@ def _budget(cfg: trainer.TrainConfig) -> int:
     return math.ceil(cfg.interactions / cfg.decisions_per_chunk) * cfg.decisions_per_chunk
 
 
+def _signature(args) -> tuple:
+    """What an ahead-compiled executable is specific to: the tree, and each leaf's shape, dtype and
+    weak type (a Python scalar by its type: it is traced, so its value does not matter)."""
+    leaves, tree = jax.tree.flatten(args)
+    return tree, tuple((type(x),) if isinstance(x, (bool, int, float)) else
+                       (tuple(x.shape), x.dtype, bool(getattr(x, "weak_type", False))) for x in leaves)
+
+
+class _Ahead:
+    """A jitted function plus executables compiled ahead of time for given argument shapes; a call
+    matching none of them compiles as jit does."""
+
+    def __init__(self, fn):
+        self.fn, self.compiled = fn, {}
+
+    def compile(self, *args):
+        """Compile for `args` (arrays or ShapeDtypeStructs, with their shardings); returns the
+        output's ShapeDtypeStructs."""
+        traced = self.fn.trace(*args)
+        self.compiled[_signature(args)] = traced.lower().compile()
+        tree = jax.tree.structure(traced.out_info, is_leaf=lambda x: hasattr(x, "shape") and hasattr(x, "sharding"))
+        return jax.tree.unflatten(tree, [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
+                                         for a in traced.jaxpr.out_avals])
+
+    def __call__(self, *args):
+        c = self.compiled.get(_signature(args))
+        return self.fn(*args) if c is None else c(*args)
+
+
 class _Batched:
     """A cell's program, vmapped over runs with the run axis sharded over `mesh`."""
 
     def __init__(self, program: trainer.Program, mesh: Mesh):
         self.program = program
+        self.build_s = 0.0  # set by run_sweep: preparing and compiling the cell, ahead of its run
         self.sharding = NamedSharding(mesh, PartitionSpec("runs"))
         out = dict(out_shardings=self.sharding)
 
@@ -68,12 +103,36 @@ class _Batched:
                 ts = program.add_demos(ts, k_demo)
             return ts, {"eval": k_eval, "base": k_base, "final": k_final}
 
-        self.start = jax.jit(jax.vmap(start), **out)
+        def evaluate(batch):
+            def one(agent, key, first, zero_action, settings):
+                return program.evaluate(agent, run_lib.episode_keys(key, first, batch), zero_action, settings)
+            return _Ahead(jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, 0)), **out))
+
+        self.start = _Ahead(jax.jit(jax.vmap(start), **out))
         # learn is one flag for all runs (unbatched), so the chunk's cond stays a branch.
-        self.chunk = jax.jit(jax.vmap(program.chunk, in_axes=(0, None)), donate_argnums=0, **out)
-        self.fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out)
-        self.episode_keys = jax.jit(jax.vmap(run_lib.episode_keys, in_axes=(0, None)), static_argnums=1, **out)
-        self._evaluate = jax.jit(jax.vmap(program.evaluate, in_axes=(0, 0, None, 0)), **out)
+        self.chunk = _Ahead(jax.jit(jax.vmap(program.chunk, in_axes=(0, None)), donate_argnums=0, **out))
+        self.fold = _Ahead(jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out))
+        cfg = program.cfg
+        self._evaluate = {b: evaluate(b) for b in {cfg.eval_episodes, cfg.final_batch}}
+
+    def compile_ahead(self, size: int, settings) -> None:
+        """Compile every program a group of `size` runs calls (start, chunk, evaluations, key
+        folding) for those shapes, so that the sweep can do it while the previous cell runs.
+        settings: the group's stacked host RunSettings."""
+        def sharded(tree):
+            return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.sharding,
+                                                               weak_type=x.weak_type), tree)
+
+        settings = sharded(jax.eval_shape(lambda t: t, settings))  # the dtypes `put` gives
+        ts, keys = sharded(self.start.compile(jax.ShapeDtypeStruct((size,), np.int32, sharding=self.sharding),
+                                              settings))
+        if self.program.spec.learns:
+            out_ts = sharded(self.chunk.compile(ts, True)[0])
+            if _signature(out_ts) != _signature(ts):  # a chunk's output is the next chunk's input
+                self.chunk.compile(out_ts, True)
+            self.fold.compile(keys["eval"], 0)
+        for evaluate in self._evaluate.values():
+            evaluate.compile(ts.agent, keys["eval"], 0, True, ts.settings)
 
     def put(self, tree):
         """Host arrays with a leading run axis, as global arrays sharded over the mesh."""
@@ -83,15 +142,9 @@ class _Batched:
                  batch: int | None = None) -> list[dict]:
         """run._evaluate for every run: the same episode keys, in calls of `batch` episodes."""
         batch = batch or self.program.cfg.eval_episodes
-        n_calls = math.ceil(episodes / batch)
-        keys = self.episode_keys(key, n_calls * batch)
-        succ, ret = [], []
-        for i in range(n_calls):
-            out = distributed.fetch(self._evaluate(agent, keys[:, i * batch:(i + 1) * batch], zero_action, settings))
-            succ.append(out["success"])
-            ret.append(out["return"])
-        succ = np.concatenate(succ, axis=1)[:, :episodes]
-        ret = np.concatenate(ret, axis=1)[:, :episodes]
+        call = self._evaluate[batch]
+        succ, ret = run_lib.in_calls(lambda first: distributed.fetch(call(agent, key, first, zero_action, settings)),
+                                     episodes, batch)
         return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
 
 
@@ -156,14 +209,15 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
     if distributed.is_main():
         for i, r in enumerate(runs):
             _write_run(_run_dir(out, cell, r), r, records[i], final[i], base[i], decisions,
-                       int(env_steps[i]), wall_s, diverged[i], runs[0].name, len(runs))
+                       int(env_steps[i]), wall_s, batched.build_s, diverged[i], runs[0].name, len(runs))
     if not program.spec.learns:
         tick(len(runs))
     return True
 
 
 def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: dict, decisions: int,
-               env_steps: int, wall_s: float, diverged: str | None, group: str, group_runs: int) -> None:
+               env_steps: int, wall_s: float, build_s: float, diverged: str | None, group: str,
+               group_runs: int) -> None:
     cfg = r.cfg
     d.mkdir(parents=True, exist_ok=True)
     if diverged is None:
@@ -176,7 +230,9 @@ def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: di
         "final": final if diverged is None else None,
         "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
         "diverged": diverged, "values": r.values,
-        "wall_s": wall_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),
+        # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
+        # previous cell ran (with compile_ahead) or, for the first cell, before
+        "wall_s": wall_s, "build_s": build_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),
         "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "processes": jax.process_count(),
     }
     # summary.json is the run's done marker: written last, atomically.
@@ -203,14 +259,16 @@ def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
 
 def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
               progress: bool = True, memory_limit: str | None = None,
-              stop_after_chunks: int | None = None, only: dict[str, list] | None = None) -> dict:
+              stop_after_chunks: int | None = None, only: dict[str, list] | None = None,
+              compile_ahead: bool = True) -> dict:
     """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
 
     prepare(cfg) -> trainer.Program builds a cell's program (default run.prepare: env, demos,
     skill). only (axis -> values, see sweep.select) runs just the matching runs, to split a
     sweep over several calls or machines; the table still shows every finished run.
     stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group counting as
-    one (to test resuming).
+    one (to test resuming). compile_ahead: compile each cell's programs for its group size while
+    the cell before it runs (False: each program compiles at its first call, as jit does).
     Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
     """
     prepare = prepare or run_lib.prepare
@@ -247,25 +305,39 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
         return stop_after_chunks is not None and chunks["n"] >= stop_after_chunks
 
     t0, stopped = time.perf_counter(), False
-    for cell, runs in pending:
-        if not runs or stopped:
-            continue
-        if bar is not None:
-            bar.set_postfix_str(cell.name)
+    def build(cell: sweep.Cell, runs: list[sweep.Run]):
+        t_build = time.perf_counter()
         batched = _Batched(prepare(cell.cfg), mesh)
         need = memory.run_bytes(batched.program)
         size = memory.group_size(len(runs), need["total"], per_device, jax.device_count())
-        groups = [runs[i:i + size] for i in range(0, len(runs), size)]
-        if len(groups) > 1:
-            print(f"sweep {spec.name}: cell {cell.name}: {len(runs)} runs x {memory.fmt(need['total'])} "
-                  f"(buffer {memory.fmt(need['buffer'])}) exceed {memory.fmt(per_device)} x {jax.device_count()} "
-                  f"device(s) ({source}); running {len(groups)} groups of {size}")
-        for group in groups:
-            if not _run_group(batched, cell, group, size, out, tick, stop):
-                stopped = True
+        if compile_ahead:
+            first = (runs[:size] + [runs[-1]] * size)[:size]
+            batched.compile_ahead(size, settings_lib.stack([settings_lib.RunSettings.from_config(r.cfg) for r in first]))
+        batched.build_s = time.perf_counter() - t_build
+        return batched, need, size
+
+    todo = [(c, r) for c, r in pending if r]
+    # One cell ahead: its program is built and compiled (host work) while the current cell runs.
+    with ThreadPoolExecutor(max_workers=1) as ahead:
+        next_cell = ahead.submit(build, *todo[0]) if todo else None
+        for k, (cell, runs) in enumerate(todo):
+            if bar is not None:
+                bar.set_postfix_str(cell.name)
+            batched, need, size = next_cell.result()
+            next_cell = ahead.submit(build, *todo[k + 1]) if k + 1 < len(todo) else None
+            groups = [runs[i:i + size] for i in range(0, len(runs), size)]
+            if len(groups) > 1:
+                print(f"sweep {spec.name}: cell {cell.name}: {len(runs)} runs x {memory.fmt(need['total'])} "
+                      f"(buffer {memory.fmt(need['buffer'])}) exceed {memory.fmt(per_device)} x {jax.device_count()} "
+                      f"device(s) ({source}); running {len(groups)} groups of {size}")
+            for group in groups:
+                if not _run_group(batched, cell, group, size, out, tick, stop):
+                    stopped = True
+                    break
+            if distributed.is_main():
+                _write_cell_summary(out, cell)
+            if stopped:
                 break
-        if distributed.is_main():
-            _write_cell_summary(out, cell)
     if bar is not None:
         bar.close()
     if not stopped and distributed.is_main():

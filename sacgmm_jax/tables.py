@@ -154,14 +154,16 @@ def _layout(table: str, runs: list[dict]):
 
 
 def _run_list(runs: list[dict]) -> str:
-    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Interactions | Env steps | Group wall (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    # build: the cell's env, skill and compiles, done while the cell before it ran ("-": not recorded)
+    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Interactions | Env steps | Group wall (s) | Cell build (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in runs:
         s, f = r["summary"], r["summary"]["final"]
         succ = "diverged" if f is None else f"{100 * f['success']:.0f}% ({f['successes']}/{f['trials']})"
         ci = "" if f is None else f"[{100 * f['ci95'][0]:.0f}, {100 * f['ci95'][1]:.0f}]%"
         lines.append(f"| {r['cell']} | {r['run']} | {succ} | {ci} | {100 * s['base_gmm']['success']:.0f}% | "
-                     f"{s['interactions']} | {s['env_steps']} | {s['wall_s']:.0f} |")
+                     f"{s['interactions']} | {s['env_steps']} | {s['wall_s']:.0f} | "
+                     f"{'-' if s.get('build_s') is None else format(s['build_s'], '.0f')} |")
     return "\n".join(lines)
 
 

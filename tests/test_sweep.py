@@ -139,11 +139,30 @@ def test_memory_split_into_groups(swept):
 def test_interrupted_sweep_resumes_without_redoing_finished_cells(swept):
     assert swept["first"]["stopped"] and not swept["resumed"]["stopped"]
     assert swept["resumed"]["skipped"] == 4           # the gmm cell's runs
-    assert [c.agent for c in swept["calls_first"]] == ["gmm", "sacgmm"]
+    # the sac cell was built (and compiled) ahead while the sacgmm cell ran, then not run
+    assert [c.agent for c in swept["calls_first"]] == ["gmm", "sacgmm", "sac"]
     assert [c.agent for c in swept["calls_resume"]] == ["sacgmm", "sac"]
     gmm_dir = swept["out"] / "cells" / swept["cells"][0].name
     assert swept["gmm_mtimes"] == {p: p.stat().st_mtime_ns for p in gmm_dir.rglob("*.json*")}
     assert "resuming, 4 of 12 runs already done" in swept["log"]
+
+
+@pytest.mark.parametrize("agent", ["gmm", "sacgmm"])
+def test_cell_runs_on_its_ahead_compiled_programs(point, tmp_path, agent):
+    """compile_ahead covers every program a group calls: running the group compiles nothing more."""
+    from jax.sharding import Mesh
+    import jax
+
+    cell = next(c for c in sweep.expand(sweep.SweepSpec.from_dict(SPEC)) if c.cfg.agent == agent)
+    batched = sweep_run._Batched(point_prepare()(cell.cfg), Mesh(np.array(jax.devices()), ("runs",)))
+    runs = list(cell.runs[:3])
+    settings = [sweep_run.settings_lib.RunSettings.from_config(r.cfg) for r in runs]
+    batched.compile_ahead(4, sweep_run.settings_lib.stack(settings + settings[-1:]))
+    assert sweep_run._run_group(batched, cell, runs, 4, tmp_path, lambda n: None, lambda: False)
+    jitted = [batched.start, batched.chunk, batched.fold, *batched._evaluate.values()]
+    assert [f.fn._cache_size() for f in jitted] == [0] * len(jitted)
+    assert all(f.compiled for f in jitted if agent == "sacgmm" or f not in (batched.chunk, batched.fold))
+    assert len(list(tmp_path.rglob("summary.json"))) == 3
 
 
 def test_tiny_sweep_writes_its_table(swept):
@@ -169,6 +188,17 @@ def test_only_runs_the_selected_runs(point, tmp_path):
     done = sorted(p.parent.name for p in (tmp_path / "cells").rglob("*/summary.json") if p.parent.parent.name != "cells")
     assert done == sorted(r.name for r in sweep.expand(spec)[0].runs if r.values["seed"] == 1)
     assert "(n=2)" in (tmp_path / "table.md").read_text()
+    # A key added to the config after a run finished takes its default there: the run stays done.
+    cfg_file = next((tmp_path / "cells").rglob("*/config.yaml"))
+    text = cfg_file.read_text()
+    assert "\nfinal_eval_batch: 0\n" in text
+    cfg_file.write_text(text.replace("\nfinal_eval_batch: 0\n", "\n"))
+    again = sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+                                only={"agent": ["gmm"], "seed": [1]})
+    assert again["skipped"] == 2 and len(calls) == 1
+    cfg_file.write_text(text + "retired_key: 1\n")
+    with pytest.raises(ValueError, match=r"config no longer loads: unknown config key\(s\) \['retired_key'\]"):
+        sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"]})
     cells = sweep.expand(spec)
     for only, message in [({"env": ["point"]}, r"--only names 'env', not an axis of sweep 'point'; its axes"),
                           ({"setting": [0]}, r"cannot select on bundle axis 'setting'"),

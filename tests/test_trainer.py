@@ -72,11 +72,13 @@ def test_evaluation_episodes_do_not_depend_on_the_batch(skill):
     cfg = tiny_cfg("point", "sacgmm", sensor=False, episode_steps=8, window=4, noise=0.05)
     program = trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
     agent = program.init(jax.random.key(0)).agent
-    keys = run_lib.episode_keys(jax.random.key(5), 4)
+    keys = run_lib.episode_keys(jax.random.key(5), 0, 4)
     whole = jax.device_get(program.evaluate(agent, keys, False))
     parts = [jax.device_get(program.evaluate(agent, keys[i:i + 2], False)) for i in (0, 2)]
     for name in ("success", "return"):
         np.testing.assert_allclose(whole[name], np.concatenate([p[name] for p in parts]), atol=1e-6, err_msg=name)
+    np.testing.assert_array_equal(jax.random.key_data(run_lib.episode_keys(jax.random.key(5), 2, 2)),
+                                  jax.random.key_data(keys[2:]))
     assert run_lib._evaluate(program, agent, jax.random.key(5), 4, batch=4) == \
         run_lib._evaluate(program, agent, jax.random.key(5), 4, batch=2)
     # 3 episodes in calls of 2: the last call is padded (no new shape) and cut back to 3.
