@@ -4,6 +4,7 @@
     python sweep.py configs/sweeps/tiny.yaml --out /tmp/tiny --set num_envs=4
     python sweep.py configs/sweeps/table1.yaml --memory-limit 16GiB
     python sweep.py configs/sweeps/table1.yaml --only env=lever --only agent=sacgmm,gmm
+    python sweep.py configs/sweeps/table1.yaml --reuse results/table2
 
 Writes per-run metrics under OUT/cells/, and OUT/table.md and OUT/curves.png (default OUT:
 results/<spec name>). Run the same command again to resume an interrupted sweep: finished runs
@@ -29,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
                         "--only agent=sacgmm,gmm; the table shows every finished run")
     p.add_argument("--memory-limit", dest="memory_limit",
                    help="usable memory per device, e.g. 16GiB (default: the device's free memory, or host RAM)")
+    p.add_argument("--reuse", action="append", default=[], metavar="DIR",
+                   help="another sweep's output directory (repeatable): its finished runs with the same "
+                        "config are copied in instead of run again (Table I's runs are in Table II's)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
@@ -67,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         spec = sweep.SweepSpec.load(args.spec, overrides)
         out = args.out or f"results/{spec.name}"
         result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
-                                     only=only, compile_ahead=args.compile_ahead)
+                                     only=only, compile_ahead=args.compile_ahead, reuse=args.reuse)
     except ValueError as e:
         parser.error(str(e))
     if not distributed.is_main():

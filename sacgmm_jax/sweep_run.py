@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -36,19 +37,58 @@ def _run_dir(out: Path, cell: sweep.Cell, r: sweep.Run) -> Path:
     return out / "cells" / cell.name / r.name
 
 
+def _saved_config(d: Path, cfg_type) -> dict:
+    """A finished run's config.yaml as a dict, keys added to the config since then at their defaults."""
+    saved = yaml.safe_load((d / "config.yaml").read_text())
+    try:
+        return config_lib.to_dict(config_lib.apply_overrides(cfg_type(), config_lib.flatten_mapping(saved)))
+    except ValueError as e:
+        raise ValueError(f"{d} holds a finished run whose config no longer loads: {e}") from None
+
+
 def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
     d = _run_dir(out, cell, r)
     if not (d / "summary.json").exists():
         return False
-    saved = yaml.safe_load((d / "config.yaml").read_text())
-    try:  # keys added to the config since the run finished take their defaults
-        saved = config_lib.to_dict(config_lib.apply_overrides(type(r.cfg)(), config_lib.flatten_mapping(saved)))
-    except ValueError as e:
-        raise ValueError(f"{d} holds a finished run whose config no longer loads: {e}") from None
-    if saved != config_lib.to_dict(r.cfg):
+    if _saved_config(d, type(r.cfg)) != config_lib.to_dict(r.cfg):
         raise ValueError(f"{d} holds a finished run with a different config; the spec changed since it ran: "
                          "use a new output directory (or delete that run)")
     return True
+
+
+def _reuse(sources: list[str | Path], pending: list[tuple[sweep.Cell, list[sweep.Run]]], out: Path,
+           cfg_type) -> list[tuple[sweep.Cell, list[sweep.Run]]]:
+    """Copy into `out` the finished runs of other sweeps' output directories whose config equals a
+    pending run's (the paper's tables share runs: Table I's are Table II's noise-on, sensor-on
+    runs); returns what is still pending."""
+    found: dict[str, Path] = {}
+    for src in map(Path, sources):
+        if not (src / "cells").is_dir():
+            raise ValueError(f"--reuse {str(src)!r}: not a sweep output directory (no cells/ in it)")
+        for summary in sorted((src / "cells").glob("*/*/summary.json")):
+            found.setdefault(yaml.safe_dump(_saved_config(summary.parent, cfg_type)), summary.parent)
+    still, n = [], 0
+    for cell, runs in pending:
+        left = []
+        for r in runs:
+            src = found.get(yaml.safe_dump(config_lib.to_dict(r.cfg)))
+            if src is None:
+                left.append(r)
+                continue
+            n += 1
+            if distributed.is_main():
+                d = _run_dir(out, cell, r)
+                shutil.copytree(src, d, dirs_exist_ok=True)
+                summary = json.loads((d / "summary.json").read_text())
+                summary.update(values=r.values, reused_from=str(src))
+                with distributed.atomic_write(d / "summary.json", "w") as f:
+                    f.write(json.dumps(summary, indent=2))
+        still.append((cell, left))
+        if len(left) < len(runs) and distributed.is_main():
+            _write_cell_summary(out, cell)
+    if n:
+        print(f"reused {n} finished run(s) with the same config from {', '.join(map(str, sources))}")
+    return still
 
 
 def _budget(cfg: trainer.TrainConfig) -> int:
@@ -260,7 +300,7 @@ def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
 def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
               progress: bool = True, memory_limit: str | None = None,
               stop_after_chunks: int | None = None, only: dict[str, list] | None = None,
-              compile_ahead: bool = True) -> dict:
+              compile_ahead: bool = True, reuse: list[str | Path] = ()) -> dict:
     """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
 
     prepare(cfg) -> trainer.Program builds a cell's program (default run.prepare: env, demos,
@@ -269,6 +309,8 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
     stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group counting as
     one (to test resuming). compile_ahead: compile each cell's programs for its group size while
     the cell before it runs (False: each program compiles at its first call, as jit does).
+    reuse: other sweeps' output directories whose finished runs with the same config are copied
+    in instead of run again (counted as skipped).
     Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
     """
     prepare = prepare or run_lib.prepare
@@ -280,6 +322,8 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
         out.mkdir(parents=True, exist_ok=True)
         (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
     pending = [(c, [r for r in c.runs if id(r) in chosen and not _is_done(out, c, r)]) for c in cells]
+    if reuse:
+        pending = _reuse(reuse, pending, out, type(cells[0].cfg))
     n_runs = len(selected)
     n_pending = sum(len(p) for _, p in pending)
     mesh = Mesh(np.array(jax.devices()), ("runs",))

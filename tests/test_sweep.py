@@ -165,6 +165,30 @@ def test_cell_runs_on_its_ahead_compiled_programs(point, tmp_path, agent):
     assert len(list(tmp_path.rglob("summary.json"))) == 3
 
 
+def test_reuse_copies_runs_with_the_same_config_from_another_sweep(swept, tmp_path):
+    """Table I's runs are inside Table II's: a sweep given --reuse runs none of them again."""
+    spec = {"name": "point_subset", "table": "table1",
+            "base": {**BASE, "demo_episodes": 2, "noise": 0.01, "sac.actor_lr": 3e-4, "delta.mean_scale": 0.01},
+            "axes": {"agent": ["gmm", "sacgmm"], "seed": [0, 1]}}
+    calls = []
+    result = sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), tmp_path, prepare=point_prepare(calls),
+                                 progress=False, reuse=[swept["out"]])
+    assert calls == [] and result["skipped"] == 4
+    source = {(r.values["agent"], r.values["seed"]): swept["out"] / "cells" / c.name / r.name
+              for c in swept["cells"] for r in c.runs if r.cfg.noise == 0.01}
+    for cell in sweep.expand(sweep.SweepSpec.from_dict(spec)):
+        for r in cell.runs:
+            d = tmp_path / "cells" / cell.name / r.name
+            src = source[(r.values["agent"], r.values["seed"])]
+            assert records(d) == records(src)
+            summary = json.loads((d / "summary.json").read_text())
+            assert summary["reused_from"] == str(src) and summary["values"] == r.values
+    assert "(n=2)" in (tmp_path / "table.md").read_text()
+    with pytest.raises(ValueError, match="not a sweep output directory"):
+        sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), tmp_path / "other", prepare=point_prepare(),
+                            progress=False, reuse=[tmp_path / "cells"])
+
+
 def test_tiny_sweep_writes_its_table(swept):
     md = (swept["out"] / "table.md").read_text()
     assert "| Model | point |" in md and all(f"| {m} |" in md for m in ("GMM", "SAC", "SAC-GMM")) and "(n=4)" in md
