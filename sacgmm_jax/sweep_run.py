@@ -155,15 +155,17 @@ class _Batched:
         cfg = program.cfg
         self._evaluate = {b: evaluate(b) for b in {cfg.eval_episodes, cfg.final_batch}}
 
-    def compile_ahead(self, size: int, settings) -> None:
+    def compile_ahead(self, size: int) -> None:
         """Compile every program a group of `size` runs calls (start, chunk, evaluations, key
-        folding) for those shapes, so that the sweep can do it while the previous cell runs.
-        settings: the group's stacked host RunSettings."""
+        folding) for those shapes, so that the sweep can do it while the previous cell runs."""
         def sharded(tree):
             return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.sharding,
                                                                weak_type=x.weak_type), tree)
 
-        settings = sharded(jax.eval_shape(lambda t: t, settings))  # the dtypes `put` gives
+        # A group's settings differ in values only: the cell's own, stacked, give their shapes and
+        # the dtypes `put` gives.
+        settings = settings_lib.stack([settings_lib.RunSettings.from_config(self.program.cfg)] * size)
+        settings = sharded(jax.eval_shape(lambda t: t, settings))
         ts, keys = sharded(self.start.compile(jax.ShapeDtypeStruct((size,), np.int32, sharding=self.sharding),
                                               settings))
         if self.program.spec.learns:
@@ -355,8 +357,7 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
         need = memory.run_bytes(batched.program)
         size = memory.group_size(len(runs), need["total"], per_device, jax.device_count())
         if compile_ahead:
-            first = (runs[:size] + [runs[-1]] * size)[:size]
-            batched.compile_ahead(size, settings_lib.stack([settings_lib.RunSettings.from_config(r.cfg) for r in first]))
+            batched.compile_ahead(size)
         batched.build_s = time.perf_counter() - t_build
         return batched, need, size
 

@@ -156,8 +156,7 @@ def test_cell_runs_on_its_ahead_compiled_programs(point, tmp_path, agent):
     cell = next(c for c in sweep.expand(sweep.SweepSpec.from_dict(SPEC)) if c.cfg.agent == agent)
     batched = sweep_run._Batched(point_prepare()(cell.cfg), Mesh(np.array(jax.devices()), ("runs",)))
     runs = list(cell.runs[:3])
-    settings = [sweep_run.settings_lib.RunSettings.from_config(r.cfg) for r in runs]
-    batched.compile_ahead(4, sweep_run.settings_lib.stack(settings + settings[-1:]))
+    batched.compile_ahead(4)
     assert sweep_run._run_group(batched, cell, runs, 4, tmp_path, lambda n: None, lambda: False)
     jitted = [batched.start, batched.chunk, batched.fold, *batched._evaluate.values()]
     assert [f.fn._cache_size() for f in jitted] == [0] * len(jitted)
