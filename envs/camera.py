@@ -52,8 +52,10 @@ def make_camera(
     geomgroup: Sequence[int] = (),
     near: float = 0.0,
     far: float = 1.0,
+    fovy: float | None = None,
 ) -> PinholeCamera:
-    """Pixel grid of the model's camera `name` with MuJoCo's vertical `fovy`."""
+    """Pixel grid of the model's camera `name` with its vertical `fovy` (degrees; None: the
+    model's, as MuJoCo renders it)."""
     names = [model.camera(i).name for i in range(model.ncam)]
     if name not in names:
         raise ValueError(f"unknown camera {name!r}; the model has cameras {names}")
@@ -65,8 +67,11 @@ def make_camera(
         raise ValueError(f"geomgroup needs {mujoco.mjNGROUP} flags or none, got {tuple(geomgroup)}")
     if model.nmat == 0:
         raise ValueError("mjx.ray needs at least one <material> in the model; add e.g. <material name='m'/>")
+    if fovy is not None and not 0 < fovy < 180:
+        raise ValueError(f"fovy must lie in (0, 180) degrees, got {fovy}")
     cam_id = names.index(name)
-    focal = 0.5 * height / np.tan(0.5 * np.deg2rad(model.cam_fovy[cam_id]))
+    fovy = model.cam_fovy[cam_id] if fovy is None else fovy
+    focal = 0.5 * height / np.tan(0.5 * np.deg2rad(fovy))
     cols = (np.arange(width) + 0.5 - 0.5 * width) / focal
     rows = (0.5 * height - np.arange(height) - 0.5) / focal  # row 0 is the top (camera +y)
     x, y = np.meshgrid(cols, rows)

@@ -44,6 +44,7 @@ class HandleTaskConfig(EnvConfig):
     image_every: int = 0                # step re-renders the image every k steps; 0: never (use `with_image`)
     camera_near: float = 0.2            # depth (m) mapped to 0 in a depth image
     camera_far: float = 0.8             # depth (m) mapped to 1; also the depth of a miss
+    camera_fovy: float = 0.0            # the sensor camera's vertical field of view (deg); 0: the MJCF's
     approach_height: float = 0.06       # expert: hover this far above the target before descending
     expert_gain: float = 5.0            # expert: P gain (1/s) from position error to velocity
 
@@ -59,6 +60,8 @@ class HandleTaskConfig(EnvConfig):
             raise ValueError(f"gripper_jitter must be >= 0, got {self.gripper_jitter}")
         if not 0 <= self.camera_near < self.camera_far:
             raise ValueError(f"need 0 <= camera_near < camera_far, got {self.camera_near}, {self.camera_far}")
+        if not 0 <= self.camera_fovy < 180:
+            raise ValueError(f"camera_fovy must lie in [0, 180) degrees (0: the model's), got {self.camera_fovy}")
 
 
 class HandleTaskEnv(MjxEnv):
@@ -89,6 +92,7 @@ class HandleTaskEnv(MjxEnv):
         self.camera = camera.make_camera(
             m, self.camera_name, self.config.image_size, self.config.image_size,
             geomgroup=SCENE_GROUPS, near=self.config.camera_near, far=self.config.camera_far,
+            fovy=self.config.camera_fovy or None,
         )
 
     def _id(self, kind: mujoco.mjtObj, name: str) -> int:

@@ -11,7 +11,10 @@ Two layer kinds, chosen by `patches`:
   artefacts) and crops to the input size.
 
 Either way the encoder ends in a dense layer, LayerNorm and tanh (the SAC-AE / RAE head: a
-bounded, normalised latent is easy for the critic to use). Images are (..., C, H, W) float in
+bounded, normalised latent is easy for the critic to use). With `spatial_softmax` that head reads
+the last feature maps' expected image coordinates instead of the flattened maps (a deep spatial
+autoencoder, Finn et al. 2016): where things are becomes a near-linear function of the latent,
+which the skill's corrections need (a 1 cm shift of the lever is ~1.5 pixels). Images are (..., C, H, W) float in
 [0, 1], channel-first like the environments' observations; layout conversion to NHWC happens
 inside. Sizes that the layers do not divide are zero-padded and the reconstruction cropped.
 
@@ -89,24 +92,41 @@ class Encoder(nn.Module):
     features: Sequence[int] = (16, 32, 64)
     patches: Sequence[int] = (2, 2, 2)
     activation: str = "relu"
+    spatial_softmax: bool = False
 
     @nn.compact
     def __call__(self, image: jax.Array) -> jax.Array:
         act = activation(self.activation)
         x, batch = _flatten_batch(image, 3)
         x = jnp.transpose(x, (0, 2, 3, 1)) - 0.5  # NCHW -> NHWC, centred pixels
+        n = len(self.features)
+        # The keypoint softmax reads the last layer's raw responses (a ReLU would flatten its peaks).
+        last_act = (lambda y: y) if self.spatial_softmax else act
         if self.patches:
             h, w = x.shape[1:3]
             x = jnp.pad(x, ((0, 0), (0, _padded_size(h, self.patches) - h), (0, _padded_size(w, self.patches) - w),
                             (0, 0)))
-            for f, p in zip(self.features, self.patches):
-                x = act(nn.Dense(f)(_space_to_depth(x, p)))
+            for i, (f, p) in enumerate(zip(self.features, self.patches)):
+                x = (last_act if i == n - 1 else act)(nn.Dense(f)(_space_to_depth(x, p)))
         else:
-            for f in self.features:
-                x = act(nn.Conv(f, (4, 4), strides=(2, 2), padding="SAME")(x))
+            for i, f in enumerate(self.features):
+                x = (last_act if i == n - 1 else act)(nn.Conv(f, (4, 4), strides=(2, 2), padding="SAME")(x))
+        if self.spatial_softmax:
+            log_temp = self.param("log_temperature", nn.initializers.zeros, ())
+            x = keypoints(x, jnp.exp(log_temp))
         x = nn.Dense(self.latent_dim)(x.reshape((x.shape[0], -1)))
         z = jnp.tanh(nn.LayerNorm()(x))
         return z.reshape(batch + (self.latent_dim,))
+
+
+def keypoints(maps: jax.Array, temperature: jax.Array | float = 1.0) -> jax.Array:
+    """Spatial softmax: (B, H, W, C) maps -> (B, 2C) expected (x, y) of each channel's softmax over
+    the pixels, in [-1, 1] (pixel centres; x to the right, y down)."""
+    b, h, w, c = maps.shape
+    p = jax.nn.softmax(maps.reshape(b, h * w, c) / temperature, axis=1).reshape(b, h, w, c)
+    xs = (jnp.arange(w) + 0.5) / w * 2 - 1
+    ys = (jnp.arange(h) + 0.5) / h * 2 - 1
+    return jnp.concatenate([jnp.einsum("bhwc,w->bc", p, xs), jnp.einsum("bhwc,h->bc", p, ys)], axis=-1)
 
 
 def _upsample2(x: jax.Array) -> jax.Array:

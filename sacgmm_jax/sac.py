@@ -56,6 +56,7 @@ class SacConfig:
     latent_dim: int = 50
     encoder_features: tuple[int, ...] = (16, 32, 64)
     encoder_patches: tuple[int, ...] = (2, 2, 2)   # () = 4x4 stride-2 convolutions (autoencoder.py)
+    spatial_softmax: bool = False  # the latent from the last maps' keypoints (autoencoder.Encoder)
     target_entropy: float | None = None
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -170,7 +171,8 @@ def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, in
     critic = TwinCritic(config.hidden, config.activation, layer_norm=config.critic_layer_norm)
     if image_shape is None:
         return Networks(actor, critic, None, None)
-    encoder = Encoder(config.latent_dim, config.encoder_features, config.encoder_patches)
+    encoder = Encoder(config.latent_dim, config.encoder_features, config.encoder_patches,
+                      spatial_softmax=config.spatial_softmax)
     decoder = Decoder(image_shape, config.encoder_features, config.encoder_patches)
     return Networks(actor, critic, encoder, decoder)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -357,7 +358,11 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
         need = memory.run_bytes(batched.program)
         size = memory.group_size(len(runs), need["total"], per_device, jax.device_count())
         if compile_ahead:
-            batched.compile_ahead(size)
+            try:
+                batched.compile_ahead(size)
+            except Exception as e:  # e.g. an AOT API this jax lacks: jit still compiles at first call
+                print(f"sweep {spec.name}: cell {cell.name}: compiling ahead failed ({type(e).__name__}: {e}); "
+                      "its programs compile at their first call", file=sys.stderr)
         batched.build_s = time.perf_counter() - t_build
         return batched, need, size
 

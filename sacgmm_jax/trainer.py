@@ -58,6 +58,7 @@ class TrainConfig:
     reward_scale: float = 100.0    # stored reward = scale x env reward (the original code: 100 x success)
     episode_steps: int = 300
     image_size: int = 64
+    camera_fovy: float = 0.0       # lever / door: the sensor camera's vertical field of view (deg); 0: the MJCF's
     # The fraction of the episode left in the SAC state, and the time limit treated as terminal
     # (Pardo et al., "Time Limits in Reinforcement Learning", 2018). Without it the critic sees no
     # clock, bootstraps through the limit and values a state by whether it would *ever* succeed:
@@ -94,6 +95,8 @@ class TrainConfig:
             raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.noise < 0:
             raise ValueError(f"noise must be >= 0, got {self.noise}")
+        if self.camera_fovy and self.env == "peg":
+            raise ValueError(f"camera_fovy sets the lever's and door's camera; peg has none (got {self.camera_fovy})")
         if self.buffer_capacity < self.num_envs:
             raise ValueError(f"buffer_capacity ({self.buffer_capacity}) must hold one iteration ({self.num_envs})")
 
@@ -108,7 +111,8 @@ class TrainConfig:
 
     def env_overrides(self) -> dict:
         return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
-                "episode_steps": self.episode_steps, "image_size": self.image_size}
+                "episode_steps": self.episode_steps, "image_size": self.image_size,
+                **({"camera_fovy": self.camera_fovy} if self.camera_fovy else {})}
 
 
 @struct.dataclass

@@ -50,6 +50,34 @@ def test_patch_layer_is_a_convolution_with_kernel_equal_to_stride():
     np.testing.assert_allclose(np.asarray(jax.nn.relu(got)), np.asarray(expected), atol=1e-5)
 
 
+def test_keypoints_are_the_softmax_weighted_pixel_centres():
+    maps = jnp.full((1, 4, 8, 2), -1e4).at[0, 1, 5, 0].set(0.0).at[0, 3, 0, 1].set(0.0)
+    np.testing.assert_allclose(ae.keypoints(maps), [[0.375, -0.875, -0.25, 0.75]], atol=1e-6)
+    # equal responses everywhere: the image centre; a high temperature flattens a peak toward it
+    np.testing.assert_allclose(ae.keypoints(jnp.zeros((1, 4, 8, 1))), [[0.0, 0.0]], atol=1e-6)
+    peaked = jnp.zeros((1, 4, 8, 1)).at[0, 0, 7, 0].set(5.0)
+    assert ae.keypoints(peaked, 100.0)[0, 0] < ae.keypoints(peaked, 1.0)[0, 0]
+    # a sharp map of a blob: its keypoint is the blob's centre (within a pixel of 32)
+    images = blobs(jax.random.key(5), 3, 1, 32)[:, 0]
+    grid = (jnp.arange(32) + 0.5) / 32 * 2 - 1
+    mass = jnp.sum(images, (1, 2))
+    centres = jnp.stack([jnp.sum(images * grid[None, None, :], (1, 2)), jnp.sum(images * grid[None, :, None], (1, 2))], -1)
+    np.testing.assert_allclose(ae.keypoints(50.0 * images[..., None]), centres / mass[:, None], atol=1 / 16)
+
+
+@pytest.mark.parametrize("patches,features", [((2, 2), (8, 16)), ((), (8, 16))])
+def test_spatial_softmax_encoder(patches, features):
+    enc = ae.Encoder(latent_dim=6, features=features, patches=patches, spatial_softmax=True)
+    images = blobs(jax.random.key(5), 2, 1, 32)
+    params = enc.init(jax.random.key(6), images)
+    z = enc.apply(params, images)
+    assert z.shape == (2, 6) and np.all(np.abs(z) < 1)
+    # the head reads 2 coordinates per channel of the last maps, and the temperature is learned
+    assert params["params"]["Dense_2" if patches else "Dense_0"]["kernel"].shape == (2 * features[-1], 6)
+    grads = jax.grad(lambda p: jnp.sum(enc.apply(p, images) ** 2))(params)
+    assert float(jnp.abs(grads["params"]["log_temperature"])) > 0
+
+
 def test_bad_layers_raise():
     with pytest.raises(ValueError, match="one positive patch size per layer"):
         ae.init_autoencoder(jax.random.key(0), (1, 32, 32), features=(8, 8), patches=(4,))

@@ -127,8 +127,20 @@ def test_rgb_uses_geom_colours(scenes):
         assert np.all((shade > 0.35 - 1e-5) & (shade < 1 + 1e-5))
 
 
+def test_fovy_override_narrows_the_view():
+    m = LeverEnv().mj_model
+    wide, narrow = camera.make_camera(m, "depth_cam", 64, 64), camera.make_camera(m, "depth_cam", 64, 64, fovy=25.0)
+    assert wide.focal == pytest.approx(32 / np.tan(np.deg2rad(m.cam_fovy[0]) / 2))
+    assert narrow.focal == pytest.approx(32 / np.tan(np.deg2rad(12.5)))
+    # the top-left pixel's ray leaves the axis at half the field of view (less half a pixel)
+    d = np.asarray(narrow.dirs)[0, 0]
+    assert np.arctan2(d[1], -d[2]) == pytest.approx(np.arctan(31.5 / 32 * np.tan(np.deg2rad(12.5))), rel=1e-5)
+
+
 def test_bad_inputs():
     m = LeverEnv().mj_model
+    with pytest.raises(ValueError, match="fovy must lie in"):
+        camera.make_camera(m, "depth_cam", fovy=0.0)
     with pytest.raises(ValueError, match="nope"):
         camera.make_camera(m, "nope")
     with pytest.raises(ValueError, match="geomgroup"):

@@ -8,6 +8,7 @@ import envs
 import handle_task_checks as checks
 from envs.demos import collect_demos
 from envs.lever import LeverConfig, LeverEnv
+from sacgmm_jax.trainer import TrainConfig
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +24,11 @@ def test_registered_and_config_errors():
         LeverEnv(success_slide=0.07)  # beyond the 60 mm track
     with pytest.raises(ValueError, match="object_x_range"):
         LeverEnv(object_x_range=(0.1, -0.1))
+    with pytest.raises(ValueError, match="camera_fovy"):
+        LeverEnv(camera_fovy=180.0)
+    with pytest.raises(ValueError, match="peg has none"):
+        TrainConfig(env="peg", camera_fovy=25.0)
+    assert TrainConfig(env="lever", camera_fovy=25.0).env_overrides()["camera_fovy"] == 25.0
 
 
 def test_c_model_agrees(lever):
