@@ -1,0 +1,27 @@
+# Why the lever's depth camera adds little (Table II: 46 -> 50% with noise): the RL half is not
+# the limit (the true target error in the state instead of the image: 70%, 81% with the
+# attractor shift alone; CPU, 4096 decisions) and the image holds the error (a supervised probe:
+# 2-3 mm), so the question is the representation SAC learns (BENCHMARKS.md, "The lever's depth
+# image"). Every variant changes array values only, so all 15 runs are one compiled cell: the
+# autoencoder's rate (on the CPU 3e-3 beat the default 1e-3 on 3 of 3 seeds, 1e-4 was far
+# worse), and the attractor shift as the only action (the priors', means' and covariances'
+# scales set to 0).
+name: lever_depth
+table: plain
+base:
+  env: lever
+  agent: sacgmm
+  noise: 0.01
+  sensor: true
+  interactions: 20480
+  final_eval_episodes: 100
+  final_eval_batch: 100
+  eval_every: 2048
+axes:
+  variant:
+    - {sac.ae_lr: 1.0e-3}
+    - {sac.ae_lr: 3.0e-3}
+    - {sac.ae_lr: 1.0e-2}
+    - {delta.prior_scale: 0.0, delta.mean_scale: 0.0, delta.cov_scale: 0.0}
+    - {delta.prior_scale: 0.0, delta.mean_scale: 0.0, delta.cov_scale: 0.0, sac.ae_lr: 3.0e-3}
+  seed: [0, 1, 2]
