@@ -14,9 +14,9 @@ Either way the encoder ends in a dense layer, LayerNorm and tanh (the SAC-AE / R
 bounded, normalised latent is easy for the critic to use). With `spatial_softmax` that head reads
 the last feature maps' expected image coordinates instead of the flattened maps (a deep spatial
 autoencoder, Finn et al. 2016): where things are becomes a near-linear function of the latent,
-which the skill's corrections need (a 1 cm shift of the lever is ~1.5 pixels). Images are (..., C, H, W) float in
-[0, 1], channel-first like the environments' observations; layout conversion to NHWC happens
-inside. Sizes that the layers do not divide are zero-padded and the reconstruction cropped.
+which the skill's corrections need (a 1 cm shift of the lever is ~1.5 pixels). Images are
+(..., C, H, W) float in [0, 1], channel-first like the environments' observations; layout
+conversion to NHWC happens inside. Sizes that the layers do not divide are zero-padded and the reconstruction cropped.
 
 The training objective is the paper's reconstruction loss: a unit-variance Gaussian
 log-likelihood (mean squared error) plus lambda_z * ||z||^2 on the latent.
