@@ -71,10 +71,12 @@ def _select(done, a, b):
 
 
 def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, state: State,
-             action: jax.Array, scales=None) -> tuple[State, dict[str, jax.Array]]:
+             action: jax.Array, scales=None, base: bool | jax.Array = False) -> tuple[State, dict[str, jax.Array]]:
     """Run one decision of one env. action: (spec.action_dim,) in [-1, 1] (ignored by gmm).
 
     scales: optional traced (prior, mean, cov, attractor) delta scales for sacgmm (see `adapt.apply_delta`).
+    base: run the base skill instead of the agent (a bool or a traced flag): the GMM's velocity for
+    every agent, so a `sac` run's baseline is the skill too, not a robot standing still.
     Steps stop counting once the episode ends inside a window; the state is frozen there.
     Returns the state after the decision and {reward (summed), steps, success}.
     """
@@ -84,9 +86,17 @@ def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, st
     else:
         cond = base_cond
 
+    if base is not False:
+        action = jnp.where(base, jnp.zeros_like(action), action)
+        if spec.name == "sacgmm":
+            cond = jax.tree.map(lambda b, c: jnp.where(base, b, c), base_cond, cond)
+
     def velocity(s: State) -> jax.Array:
         if spec.name == "sac":
-            return max_speed * action
+            if base is False:
+                return max_speed * action
+            return jnp.where(base, skill_lib.velocity(base_cond, skill, s.obs["pose"], s.obs["target"]),
+                             max_speed * action)
         v = skill_lib.velocity(cond, skill, s.obs["pose"], s.obs["target"])
         if spec.name == "resgmm":
             v = v + spec.residual_scale * max_speed * action

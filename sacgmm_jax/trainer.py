@@ -180,9 +180,10 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             return jnp.zeros(obs["state"].shape[:-1] + (1,))
         return sac.act(agent_state, obs, key, deterministic)
 
-    def step_all(env_state, action, settings):
+    def step_all(env_state, action, settings, base=False):
         scales = None if settings is None else settings.delta_scales
-        return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a, scales))(env_state, action)
+        return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a, scales, base))(
+            env_state, action)
 
     def terminal(s):
         # Time-aware: the episode clock is in the state, so the time limit is a true terminal.
@@ -249,7 +250,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
     def evaluate(agent_state: sac.SacState, keys: jax.Array, zero_action=False, settings: RunSettings | None = None):
         """Deterministic episodes, one per key of `keys` (E,), in parallel; zero_action=True runs
-        the base GMM (a traced flag, so the base-GMM and agent evaluations share one compile per
+        the base GMM (for every agent, `sac` included) (a traced flag, so the base-GMM and agent evaluations share one compile per
         batch size). An episode depends on its key only, not on the batch it runs in."""
         env_state = reset_all(keys, settings)
         k_run = jax.random.key(0)  # the deterministic policy draws nothing
@@ -257,8 +258,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
             s, ret, success, done = carry
             obs = jax.vmap(obs_of)(s)
             a = act(agent_state, obs, k, True)
-            a = jnp.where(zero_action, jnp.zeros_like(a), a)
-            s2, info = step_all(s, a, settings)
+            s2, info = step_all(s, a, settings, base=zero_action)
             live = ~done
             ret = ret + jnp.where(live, info["reward"], 0.0)
             success = success | (live & info["success"])

@@ -64,6 +64,23 @@ def test_gmm_agent_only_evaluates(skill, tmp_path):
     assert summary["interactions"] == 0 and summary["final"]["trials"] == cfg.final_eval_episodes
 
 
+def test_every_agents_baseline_is_the_gmm(skill):
+    """The base-GMM evaluation runs the skill for every agent: a `sac` run's baseline is the GMM
+    (not zero velocity), with the same episodes as the `gmm` agent's on the same keys."""
+    from point_env import PointEnv
+
+    keys = run_lib.episode_keys(jax.random.key(3), 0, 6)
+    out = {}
+    for agent in ("gmm", "sac", "resgmm", "sacgmm"):
+        cfg = tiny_cfg("point", agent, sensor=False, episode_steps=40, window=4, noise=0.01)
+        program = trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
+        out[agent] = jax.device_get(program.evaluate(program.init(jax.random.key(0)).agent, keys, True))
+    assert 0 < out["gmm"]["success"].sum() < len(keys)  # some episodes succeed, some fail
+    for agent in ("sac", "resgmm", "sacgmm"):
+        for name in ("success", "return"):
+            np.testing.assert_allclose(out[agent][name], out["gmm"][name], atol=1e-6, err_msg=f"{agent} {name}")
+
+
 def test_evaluation_episodes_do_not_depend_on_the_batch(skill):
     """Each episode follows its own key: 4 episodes in one call of 4 are the same as in two
     calls of 2 (the final evaluation's batch size, final_eval_batch, is a speed knob only)."""
