@@ -76,7 +76,8 @@ def _stats(runs: list[dict]) -> str:
 
 
 def _entry(runs: list[dict], paper) -> str:
-    ours = _stats(runs) if runs else "x"
+    # "x": not applicable (the paper's "x" too); "not run": a cell the sweep has not finished yet
+    ours = _stats(runs) if runs else ("x" if paper is None else "not run")
     theirs = "x" if paper is None else f"{paper}%"
     return f"{ours} [paper {theirs}]"
 

@@ -316,6 +316,10 @@ def test_paper_layouts_render(name, tmp_path):
         gmm = next(line for line in lines if line.startswith("| GMM |"))
         assert gmm.count("x [paper x]") == 4 and "[paper 20%]" in gmm and "[paper 39%]" in gmm
         assert "50 ± 0% (n=5) [paper 86%]" in next(line for line in lines if line.startswith("| SAC-GMM |"))
+        # a cell not yet run reads "not run", not the paper's "x" (not applicable)
+        part = tables._layout(spec.table, [r for r in runs if not (r["cfg"].agent == "sac" and r["cfg"].sensor)])[0]
+        sac_line = next(line for line in part.splitlines() if line.startswith("| SAC |"))
+        assert sac_line.count("not run [paper 0%]") == 4 and "x [paper" not in sac_line
     if name == "table3":
         assert "| SAC | dense | 61440 (paper 60K) |" in md and "[paper 30%]" in md and "[paper 81%]" in md
     if name == "door":
