@@ -190,7 +190,14 @@ def reconstruction_loss(
 
     images: (B, C, H, W) in [0, 1]. Returns the scalar loss and {"recon_loss", "latent_l2"}.
     """
-    z = encoder.apply(encoder_params, images)
+    return latent_reconstruction_loss(decoder, decoder_params, encoder.apply(encoder_params, images), images, lambda_z)
+
+
+def latent_reconstruction_loss(
+    decoder: Decoder, decoder_params, z: jax.Array, images: jax.Array, lambda_z: jax.Array | float
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """`reconstruction_loss` from the latents z (B, latent_dim) of `images`, for callers that use
+    z for more than the reconstruction (one encoder pass, one backward pass through it)."""
     recon = decoder.apply(decoder_params, z)
     mse = jnp.mean((recon - images) ** 2)
     latent_l2 = jnp.mean(jnp.sum(z**2, axis=-1))

@@ -8,8 +8,8 @@ Who trains what, per gradient step (`update`):
   * critic loss  -> twin Q networks and the encoder (critic learning rate);
   * actor loss   -> actor, on *detached* encoder features;
   * alpha loss   -> log_alpha, towards the target entropy (default -action_dim);
-  * reconstruction loss (+ lambda_z ||z||^2, + decoder weight decay) -> encoder and decoder
-    (autoencoder learning rate);
+  * reconstruction loss (+ lambda_z ||z||^2, + decoder weight decay, + state_prediction x the
+    state-prediction loss) -> encoder, decoder and the linear state head (autoencoder learning rate);
   * target critic and its own encoder copy follow by Polyak averaging with rate tau.
 
 Sizes are static (`SacConfig`); the numbers one sweeps over (learning rates, gamma, tau,
@@ -25,15 +25,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from flax import linen as nn
 from flax import struct
 
 from sacgmm_jax import replay
-from sacgmm_jax.autoencoder import Decoder, Encoder, check_image_shape, check_layers, reconstruction_loss
+from sacgmm_jax.autoencoder import Decoder, Encoder, check_image_shape, check_layers, latent_reconstruction_loss
 from sacgmm_jax.networks import GaussianActor, TwinCritic, activation, sample_tanh_gaussian
 
 HPARAM_NAMES = (
     "actor_lr", "critic_lr", "alpha_lr", "ae_lr", "gamma", "tau",
-    "lambda_z", "decoder_weight_decay", "init_alpha",
+    "lambda_z", "decoder_weight_decay", "init_alpha", "state_prediction",
 )
 
 
@@ -67,6 +68,13 @@ class SacConfig:
     init_alpha: float = 1.0
     lambda_z: float = 1e-6
     decoder_weight_decay: float = 1e-7
+    # Beyond the paper (0 = its autoencoder): weight of an auxiliary loss that predicts the SAC
+    # state vector (standardised as the actor sees it) from the image latent by a linear head.
+    # The state holds the *observed* target, i.e. the true one plus zero-mean noise the image
+    # cannot know, so the best prediction from the image is the true target: the latent is
+    # pushed to locate the object, which the reconstruction alone barely does (BENCHMARKS.md,
+    # "What the lever's latent holds"). Uses only what the agent observes.
+    state_prediction: float = 0.0
 
     def __post_init__(self):
         activation(self.activation)
@@ -114,6 +122,7 @@ class SacHparams:
     lambda_z: jax.Array
     decoder_weight_decay: jax.Array
     init_alpha: jax.Array
+    state_prediction: jax.Array
 
     @classmethod
     def from_config(cls, config: SacConfig, **overrides) -> "SacHparams":
@@ -130,9 +139,10 @@ class SacHparams:
 class SacState:
     """Everything one agent needs.
 
-    params:        {"actor", "critic"[, "encoder", "decoder"]}
+    params:        {"actor", "critic"[, "encoder", "decoder", "state_head"]}
     target_params: {"critic"[, "encoder"]}
-    opt_state:     Adam moments: {"actor", "critic" (critic + encoder), "alpha"[, "ae" (encoder + decoder)]}
+    opt_state:     Adam moments: {"actor", "critic" (critic + encoder), "alpha"[, "ae" (encoder, decoder,
+                   state head)]}
     log_alpha:     () temperature, log scale.
     step:          () int32 gradient steps taken.
     state_stats:   running (count (), mean (S,), sum of squared deviations (S,)) of the state
@@ -163,22 +173,24 @@ class Networks(NamedTuple):
     critic: TwinCritic
     encoder: Encoder | None
     decoder: Decoder | None
+    state_head: nn.Dense | None   # latent -> standardised state (`SacConfig.state_prediction`)
 
 
-def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, int, int] | None) -> Networks:
+def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, int, int] | None,
+                  state_dim: int = 0) -> Networks:
     """The flax modules for these sizes (no parameters)."""
     actor = GaussianActor(action_dim, config.hidden, config.activation, config.log_std_min, config.log_std_max)
     critic = TwinCritic(config.hidden, config.activation, layer_norm=config.critic_layer_norm)
     if image_shape is None:
-        return Networks(actor, critic, None, None)
+        return Networks(actor, critic, None, None, None)
     encoder = Encoder(config.latent_dim, config.encoder_features, config.encoder_patches,
                       spatial_softmax=config.spatial_softmax)
     decoder = Decoder(image_shape, config.encoder_features, config.encoder_patches)
-    return Networks(actor, critic, encoder, decoder)
+    return Networks(actor, critic, encoder, decoder, nn.Dense(state_dim))
 
 
 def _nets(state: SacState) -> Networks:
-    return make_networks(state.config, state.action_dim, state.image_shape)
+    return make_networks(state.config, state.action_dim, state.image_shape, state.state_dim)
 
 
 def check_obs_spec(obs_spec: dict[str, Any], n_conv: int, patches: tuple[int, ...] = ()
@@ -219,7 +231,7 @@ def init(
     action_dim = int(action_dim)
     state_dim, image_shape = check_obs_spec(obs_spec, len(config.encoder_features), config.encoder_patches)
     hparams = SacHparams.from_config(config) if hparams is None else hparams
-    nets = make_networks(config, action_dim, image_shape)
+    nets = make_networks(config, action_dim, image_shape, state_dim)
     k_actor, k_critic, k_enc, k_dec = jax.random.split(key, 4)
     feat_dim = state_dim + (config.latent_dim if image_shape else 0)
     params = {
@@ -229,6 +241,8 @@ def init(
     if image_shape:
         params["encoder"] = nets.encoder.init(k_enc, jnp.zeros(image_shape))
         params["decoder"] = nets.decoder.init(k_dec, jnp.zeros((config.latent_dim,)))
+        # its own key from k_dec, so the other networks start as they did before the head existed
+        params["state_head"] = nets.state_head.init(jax.random.fold_in(k_dec, 1), jnp.zeros((config.latent_dim,)))
     target_keys = ("critic", "encoder") if image_shape else ("critic",)
     log_alpha = jnp.log(hparams.init_alpha)
     adam = optax.scale_by_adam()
@@ -238,7 +252,7 @@ def init(
         "alpha": adam.init(log_alpha),
     }
     if image_shape:
-        opt_state["ae"] = adam.init({"encoder": params["encoder"], "decoder": params["decoder"]})
+        opt_state["ae"] = adam.init({k: params[k] for k in AE_KEYS})
     return SacState(
         params=params,
         target_params={k: params[k] for k in target_keys},
@@ -254,6 +268,7 @@ def init(
     )
 
 
+AE_KEYS = ("encoder", "decoder", "state_head")   # what the autoencoder loss trains
 _MIN_STATE_STD = 1e-4  # std floor: a constant state entry maps to ~0 instead of dividing by 0
 
 
@@ -385,13 +400,16 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
     }
 
     if nets.encoder is not None:
+        # the state as the actor sees it (standardised with normalize_state), so each entry counts alike
+        x_state = batch.obs["state"] if scale is None else (batch.obs["state"] - scale[0]) / scale[1]
 
         def ae_loss_fn(aep):
-            return reconstruction_loss(
-                nets.encoder, nets.decoder, aep["encoder"], aep["decoder"], batch.obs["image"], hp.lambda_z
-            )
+            z = nets.encoder.apply(aep["encoder"], batch.obs["image"])
+            loss, aux = latent_reconstruction_loss(nets.decoder, aep["decoder"], z, batch.obs["image"], hp.lambda_z)
+            state_loss = jnp.mean((nets.state_head.apply(aep["state_head"], z) - x_state) ** 2)
+            return loss + hp.state_prediction * state_loss, {**aux, "state_prediction_loss": state_loss}
 
-        aep = {"encoder": params["encoder"], "decoder": params["decoder"]}
+        aep = {k: params[k] for k in AE_KEYS}
         (_, ae_aux), grads = jax.value_and_grad(ae_loss_fn, has_aux=True)(aep)
         # L2 weight decay on the decoder, added to its gradient as in RAE (torch Adam weight_decay).
         grads["decoder"] = jax.tree.map(

@@ -179,7 +179,7 @@ def test_image_update_runs_and_reconstruction_improves():
     # A larger autoencoder rate than the paper's 3e-5 so a few dozen steps show the trend.
     hp = sac.SacHparams.from_config(config, ae_lr=1e-3)
     state = sac.init(jax.random.key(0), config, spec, 4, hp)
-    assert set(state.params) == {"actor", "critic", "encoder", "decoder"}
+    assert set(state.params) == {"actor", "critic", "encoder", "decoder", "state_head"}
     assert set(state.target_params) == {"critic", "encoder"}
     batch = random_transitions(jax.random.key(1), 16, spec, 4)
     # Smooth images (a blurred blob per sample) are what an autoencoder can learn quickly.
@@ -199,6 +199,38 @@ def test_image_update_runs_and_reconstruction_improves():
     assert max(jax.tree.leaves(enc_moved)) > 0  # target encoder is a lagged copy
     a = sac.act(state, {"state": jnp.zeros(3), "image": jnp.zeros((2, 32, 32))}, jax.random.key(0))
     assert a.shape == (4,) and np.all(np.abs(np.asarray(a)) <= 1.0)
+
+
+def test_state_prediction_teaches_the_latent_where_the_blob_is():
+    """With `state_prediction` > 0 the latent's linear head learns the state from the image (here
+    the state is the blob's centre); at 0 (the paper's autoencoder) the head gets no gradient."""
+    spec = {"state": jax.ShapeDtypeStruct((2,), jnp.float32), "image": jax.ShapeDtypeStruct((1, 16, 16), jnp.float32)}
+    config = sac.SacConfig(hidden=(32, 32), batch_size=64, latent_dim=8, encoder_features=(8, 16, 16))
+    n = 64
+    centres = jax.random.uniform(jax.random.key(2), (n, 2), minval=-0.6, maxval=0.6)
+    grid = jnp.linspace(-1, 1, 16)
+    blob = jnp.exp(-((grid[None, :, None] - centres[:, 0, None, None]) ** 2
+                     + (grid[None, None, :] - centres[:, 1, None, None]) ** 2) / 0.02)
+    batch = random_transitions(jax.random.key(1), n, spec, 2)
+    batch = batch.replace(obs={"state": centres, "image": blob[:, None]})
+    step = jax.jit(sac.update)
+    out = {}
+    for weight in (0.0, 1.0):
+        state = sac.init(jax.random.key(0), config, spec, 2, sac.SacHparams.from_config(
+            config, ae_lr=3e-3, state_prediction=weight))
+        head0 = state.params["state_head"]
+        losses = []
+        for i in range(150):
+            state, m = step(state, batch, jax.random.key(i))
+            losses.append(float(m["state_prediction_loss"]))
+        out[weight] = (losses, jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), state.params["state_head"], head0))
+    losses, moved = out[1.0]
+    assert losses[-1] < 0.1 * losses[0] and losses[-1] < 0.02, losses[::25]  # centres' variance is 0.12
+    assert max(jax.tree.leaves(moved)) > 0
+    losses0, moved0 = out[0.0]
+    assert max(jax.tree.leaves(moved0)) == 0.0 and losses0[-1] > 0.5 * losses0[0]
+    with pytest.raises(ValueError, match="state_prediction must be >= 0"):
+        sac.SacHparams.from_config(config, state_prediction=-1.0)
 
 
 def test_observe_keeps_running_mean_and_variance():

@@ -4,8 +4,10 @@
 # 2-3 mm), so the question is the representation SAC learns (BENCHMARKS.md, "The lever's depth
 # image"). Every variant changes array values only, so all 15 runs are one compiled cell: the
 # autoencoder's rate (on the CPU 3e-3 beat the default 1e-3 on 3 of 3 seeds, 1e-4 was far
-# worse), and the attractor shift as the only action (the priors', means' and covariances'
-# scales set to 0).
+# worse), the attractor shift as the only action (the priors', means' and covariances'
+# scales set to 0), and the state-prediction loss on the latent (`sac.state_prediction`; offline
+# it halved what the latent misses of the target error, in a 4096-decision CPU run it did not
+# help: BENCHMARKS.md, "What the lever's latent holds"). 21 runs in one cell.
 name: lever_depth
 table: plain
 base:
@@ -24,4 +26,6 @@ axes:
     - {sac.ae_lr: 1.0e-2}
     - {delta.prior_scale: 0.0, delta.mean_scale: 0.0, delta.cov_scale: 0.0}
     - {delta.prior_scale: 0.0, delta.mean_scale: 0.0, delta.cov_scale: 0.0, sac.ae_lr: 3.0e-3}
+    - {sac.state_prediction: 0.01, sac.ae_lr: 3.0e-3}
+    - {sac.state_prediction: 0.1, sac.ae_lr: 3.0e-3}
   seed: [0, 1, 2]
