@@ -2,11 +2,11 @@
 # the limit (the true target error in the state instead of the image: 70%, 81% with the
 # attractor shift alone; CPU, 4096 decisions) and the image holds the error (a supervised probe:
 # 2-3 mm), so the question is the representation SAC learns (BENCHMARKS.md, "The lever's depth
-# image"). Every variant changes array values only, so all 15 runs are one compiled cell: the
+# image"). Every variant changes array values only, so all runs are one compiled cell: the
 # autoencoder's rate (on the CPU 3e-3 beat the default 1e-3 on 3 of 3 seeds, 1e-4 was far
 # worse), the attractor shift as the only action (the priors', means' and covariances'
 # scales set to 0), and the state-prediction loss on the latent (`sac.state_prediction`; offline
-# it halved what the latent misses of the target error, in a 4096-decision CPU run it did not
+# it cut what the latent misses of the target error by 25-40%, in a 4096-decision CPU run it did not
 # help: BENCHMARKS.md, "What the lever's latent holds"). 21 runs in one cell.
 name: lever_depth
 table: plain
