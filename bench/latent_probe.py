@@ -26,7 +26,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sacgmm_jax import agents, checkpoint, config as config_lib, run as run_lib, sac, trainer  # noqa: E402
@@ -78,8 +77,7 @@ def main() -> None:
     args = p.parse_args()
     t0 = time.perf_counter()
     run_dir = Path(args.run)
-    cfg = config_lib.apply_overrides(trainer.TrainConfig(), config_lib.flatten_mapping(
-        yaml.safe_load((run_dir / "config.yaml").read_text())))
+    cfg = config_lib.load_yaml(trainer.TrainConfig(), run_dir / "config.yaml")
     if not cfg.sensor or cfg.agent != "sacgmm":
         raise ValueError(f"{run_dir} is not a SAC-GMM run with a sensor (agent {cfg.agent}, sensor {cfg.sensor})")
     program = run_lib.prepare(cfg)

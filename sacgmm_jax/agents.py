@@ -86,20 +86,15 @@ def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, st
     else:
         cond = base_cond
 
-    if base is not False:
-        action = jnp.where(base, jnp.zeros_like(action), action)
-        if spec.name == "sacgmm":
-            cond = jax.tree.map(lambda b, c: jnp.where(base, b, c), base_cond, cond)
-
     def velocity(s: State) -> jax.Array:
         if spec.name == "sac":
-            if base is False:
-                return max_speed * action
-            return jnp.where(base, skill_lib.velocity(base_cond, skill, s.obs["pose"], s.obs["target"]),
-                             max_speed * action)
-        v = skill_lib.velocity(cond, skill, s.obs["pose"], s.obs["target"])
-        if spec.name == "resgmm":
-            v = v + spec.residual_scale * max_speed * action
+            v = max_speed * action
+        else:
+            v = skill_lib.velocity(cond, skill, s.obs["pose"], s.obs["target"])
+            if spec.name == "resgmm":
+                v = v + spec.residual_scale * max_speed * action
+        if base is not False:
+            v = jnp.where(base, skill_lib.velocity(base_cond, skill, s.obs["pose"], s.obs["target"]), v)
         return v
 
     def body(carry, _):

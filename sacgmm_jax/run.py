@@ -99,14 +99,14 @@ def in_calls(call, episodes: int, batch: int) -> tuple[np.ndarray, np.ndarray]:
     return tuple(np.concatenate([o[k] for o in outs], axis=-1)[..., :episodes] for k in ("success", "return"))
 
 
-def _evaluate(program: trainer.Program, agent_state, key, episodes: int, zero_action: bool = False,
+def _evaluate(program: trainer.Program, agent_state, key, episodes: int, base: bool = False,
               batch: int | None = None) -> dict:
     """Success rate and mean return over `episodes`, episode i on key fold_in(key, i), in calls
     of `batch` episodes (default eval_episodes): the batch size changes no episode."""
     batch = batch or program.cfg.eval_episodes
     agent_state = distributed.local(agent_state)  # evaluation is process-local
     succ, ret = in_calls(lambda first: jax.device_get(
-        program.evaluate(agent_state, episode_keys(key, first, batch), zero_action)), episodes, batch)
+        program.evaluate(agent_state, episode_keys(key, first, batch), base)), episodes, batch)
     return eval_record(succ, ret)
 
 
@@ -216,7 +216,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     else:
         if program.add_demos is not None:
             ts = program.add_demos(ts, k_demo)
-        base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, zero_action=True, batch=cfg.final_batch)
+        base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
     n_devices = env_devices(cfg.num_envs, devices)
     ts, chunk = _sharded(program, ts, n_devices)
@@ -275,7 +275,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         return {"stopped_early": True, "decisions": int(ts.decisions)}
 
     final = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes,
-                      zero_action=not program.spec.learns, batch=cfg.final_batch)
+                      base=not program.spec.learns, batch=cfg.final_batch)
     base = next(r for r in records if r["kind"] == "baseline")
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,

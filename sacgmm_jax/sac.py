@@ -177,7 +177,7 @@ class Networks(NamedTuple):
 
 
 def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, int, int] | None,
-                  state_dim: int = 0) -> Networks:
+                  state_dim: int) -> Networks:
     """The flax modules for these sizes (no parameters)."""
     actor = GaussianActor(action_dim, config.hidden, config.activation, config.log_std_min, config.log_std_max)
     critic = TwinCritic(config.hidden, config.activation, layer_norm=config.critic_layer_norm)

@@ -145,8 +145,8 @@ class _Batched:
             return ts, {"eval": k_eval, "base": k_base, "final": k_final}
 
         def evaluate(batch):
-            def one(agent, key, first, zero_action, settings):
-                return program.evaluate(agent, run_lib.episode_keys(key, first, batch), zero_action, settings)
+            def one(agent, key, first, base, settings):
+                return program.evaluate(agent, run_lib.episode_keys(key, first, batch), base, settings)
             return _Ahead(jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, 0)), **out))
 
         self.start = _Ahead(jax.jit(jax.vmap(start), **out))
@@ -181,12 +181,12 @@ class _Batched:
         """Host arrays with a leading run axis, as global arrays sharded over the mesh."""
         return distributed.to_global(tree, jax.tree.map(lambda _: self.sharding, tree))
 
-    def evaluate(self, agent, key, episodes: int, settings, zero_action: bool = False,
+    def evaluate(self, agent, key, episodes: int, settings, base: bool = False,
                  batch: int | None = None) -> list[dict]:
         """run._evaluate for every run: the same episode keys, in calls of `batch` episodes."""
         batch = batch or self.program.cfg.eval_episodes
         call = self._evaluate[batch]
-        succ, ret = run_lib.in_calls(lambda first: distributed.fetch(call(agent, key, first, zero_action, settings)),
+        succ, ret = run_lib.in_calls(lambda first: distributed.fetch(call(agent, key, first, base, settings)),
                                      episodes, batch)
         return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
 
@@ -212,7 +212,7 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
             if diverged[i] is None:
                 records[i].append(rec)
 
-    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, zero_action=True,
+    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, base=True,
                             batch=cfg.final_batch)
     log([{"kind": "baseline", "decisions": 0, "env_steps": 0, **b} for b in base])
     decisions, steps_before = 0, np.zeros(size, np.int64)
@@ -246,7 +246,7 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
         if stop():
             return False
     final = batched.evaluate(ts.agent, keys["final"], cfg.final_eval_episodes, ts.settings,
-                             zero_action=not program.spec.learns, batch=cfg.final_batch)
+                             base=not program.spec.learns, batch=cfg.final_batch)
     env_steps = distributed.fetch(ts.env_steps)
     wall_s = time.perf_counter() - t_start
     if distributed.is_main():

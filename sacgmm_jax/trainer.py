@@ -248,17 +248,18 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
 
     n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
 
-    def evaluate(agent_state: sac.SacState, keys: jax.Array, zero_action=False, settings: RunSettings | None = None):
-        """Deterministic episodes, one per key of `keys` (E,), in parallel; zero_action=True runs
-        the base GMM (for every agent, `sac` included) (a traced flag, so the base-GMM and agent evaluations share one compile per
-        batch size). An episode depends on its key only, not on the batch it runs in."""
+    def evaluate(agent_state: sac.SacState, keys: jax.Array, base=False, settings: RunSettings | None = None):
+        """Deterministic episodes, one per key of `keys` (E,), in parallel; base=True runs the base
+        GMM instead of the agent, whatever the agent (a traced flag, so the base-GMM and agent
+        evaluations share one compile per batch size). An episode depends on its key only, not
+        on the batch it runs in."""
         env_state = reset_all(keys, settings)
         k_run = jax.random.key(0)  # the deterministic policy draws nothing
         def body(carry, k):
             s, ret, success, done = carry
             obs = jax.vmap(obs_of)(s)
             a = act(agent_state, obs, k, True)
-            s2, info = step_all(s, a, settings, base=zero_action)
+            s2, info = step_all(s, a, settings, base=base)
             live = ~done
             ret = ret + jnp.where(live, info["reward"], 0.0)
             success = success | (live & info["success"])
