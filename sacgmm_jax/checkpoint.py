@@ -56,5 +56,9 @@ def restore_latest(mngr: ocp.CheckpointManager, template):
     if step is None:
         return None
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), _flat(template))
-    restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    try:
+        restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    except ValueError as e:  # orbax names only leaf indices; say what it means
+        raise ValueError(f"checkpoint {step} in {mngr.directory} does not match this training state "
+                         f"(another config, or saved by an older version of the code): {str(e)[:200]}") from None
     return step, _unflat(restored, template)

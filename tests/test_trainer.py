@@ -146,6 +146,17 @@ def test_nan_loss_stops_with_message_and_keeps_checkpoint(lever_program, tmp_pat
     assert checkpoint.manager(tmp_path / "checkpoints").latest_step() == 2
 
 
+def test_restoring_a_checkpoint_of_another_structure_names_the_problem(tmp_path):
+    from sacgmm_jax import checkpoint
+
+    mngr = checkpoint.manager(tmp_path)
+    checkpoint.save(mngr, 3, {"a": np.zeros(2), "b": np.ones(3)})
+    step, back = checkpoint.restore_latest(mngr, {"a": np.ones(2), "b": np.zeros(3)})
+    assert step == 3 and np.array_equal(back["b"], np.ones(3))
+    with pytest.raises(ValueError, match=r"checkpoint 3 in .* does not match this training state"):
+        checkpoint.restore_latest(mngr, {"a": np.ones(2), "b": np.zeros(3), "c": np.zeros(1)})
+
+
 @pytest.mark.parametrize("time_aware", [False, True])
 def test_time_aware_state_and_time_limit_terminal(skill, time_aware):
     """With time_aware the SAC state ends with the fraction of the episode left and a time-limit
