@@ -120,6 +120,7 @@ def main() -> None:
         result["policy_attractor_shift"] = {
             "rmse_mm": np.sqrt(((shift_mm - err_mm) ** 2).mean(0)).round(2).tolist(),
             "corr": [round(float(np.corrcoef(shift_mm[:, i], err_mm[:, i])[0, 1]), 3) for i in range(3)],
+            "mean_mm": shift_mm.mean(0).round(2).tolist(),
             "std_mm": shift_mm.std(0).round(2).tolist(),
         }
     result["wall_s"] = round(time.perf_counter() - t0, 1)
