@@ -31,7 +31,7 @@ def main() -> None:
     p.add_argument("--sigma", type=float, default=0.01)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="a TrainConfig override, e.g. skill.demo_rest_speed=0.01")
+                   help="a TrainConfig override, e.g. skill.n_components=5")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     cfg = trainer.TrainConfig(env=args.env, agent="gmm", sensor=False, noise=0.0)
