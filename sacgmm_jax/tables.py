@@ -82,15 +82,17 @@ def _entry(runs: list[dict], paper) -> str:
     return f"{ours} [paper {theirs}]"
 
 
-def _grid(runs: list[dict], row_of: Callable, col_of: Callable, rows: list, cols: list,
+def _grid(runs: list[dict], planned: list, row_of: Callable, col_of: Callable, rows: list, cols: list,
           row_label: Callable, col_labels: list[str], paper: Callable, row_head: tuple[str, ...] = ("Model",)) -> str:
     """Markdown table: a row per `rows` entry (labelled by `row_label`, one string per
-    `row_head` column), a column per `cols` entry present in `runs`."""
+    `row_head` column), a column per `cols` entry, each kept if some `planned` config falls in it
+    (so a column the sweep has not run yet reads "not run" rather than vanishing)."""
     by = defaultdict(list)
     for r in runs:
         by[(row_of(r["cfg"]), col_of(r["cfg"]))].append(r)
-    rows = [x for x in rows if any(k[0] == x for k in by)]
-    cols_present = [i for i, c in enumerate(cols) if any(k[1] == c for k in by)]
+    keys = {(row_of(c), col_of(c)) for c in planned}
+    rows = [x for x in rows if any(k[0] == x for k in keys)]
+    cols_present = [i for i, c in enumerate(cols) if any(k[1] == c for k in keys)]
     head = "| " + " | ".join(list(row_head) + [col_labels[i] for i in cols_present]) + " |"
     lines = [head, "|" + " --- |" * (len(cols_present) + len(row_head))]
     for row in rows:
@@ -99,41 +101,40 @@ def _grid(runs: list[dict], row_of: Callable, col_of: Callable, rows: list, cols
     return "\n".join(lines)
 
 
-def _agents(runs):
-    return [a for a in MODELS if any(r["cfg"].agent == a for r in runs)]
+def _envs(cfgs):
+    return [e for e in list(ENVS) + sorted({c.env for c in cfgs} - set(ENVS)) if any(c.env == e for c in cfgs)]
 
 
-def _envs(runs):
-    return [e for e in list(ENVS) + sorted({r["cfg"].env for r in runs} - set(ENVS)) if any(r["cfg"].env == e for r in runs)]
-
-
-def _layout(table: str, runs: list[dict]):
-    """(markdown, panel_of(cfg) -> panel label, line_of(cfg) -> line label) for a layout."""
+def _layout(table: str, runs: list[dict], planned: list | None = None):
+    """(markdown, panel_of(cfg) -> panel label, line_of(cfg) -> line label) for a layout of the
+    finished `runs`; `planned` (every run config of the sweep; default: the finished runs') sets
+    the rows and columns."""
+    planned = [r["cfg"] for r in runs] if planned is None else planned
     agent = lambda c: c.agent
     model = lambda c: MODELS.get(c.agent, c.agent)
-    envs = _envs(runs)
+    envs = _envs(planned)
     if table in ("table1", "curve"):
         paper = {**PAPER_TABLE1, **PAPER_DOOR}   # a table1-layout sweep may hold the door too
-        md = _grid(runs, agent, lambda c: c.env, list(MODELS), envs, MODELS.get,
+        md = _grid(runs, planned, agent, lambda c: c.env, list(MODELS), envs, MODELS.get,
                    [ENVS.get(e, e) for e in envs], lambda a, e: paper.get((a, e)))
         return md, lambda c: ENVS.get(c.env, c.env), model
     if table == "table2":
         cols = [(e, n, s) for e in envs for n, s in T2_COLUMNS]
         labels = [f"{ENVS.get(e, e)}, {'with' if n else 'no'} noise, {'with' if s else 'no'} {SENSORS.get(e, 'sensor')}"
                   for e, n, s in cols]
-        md = _grid(runs, agent, lambda c: (c.env, c.noise > 0, c.sensor), list(MODELS), cols, MODELS.get, labels,
+        md = _grid(runs, planned, agent, lambda c: (c.env, c.noise > 0, c.sensor), list(MODELS), cols, MODELS.get, labels,
                    lambda a, col: PAPER_TABLE2.get((a, *col)))
         panel = lambda c: f"{c.env}, {'noise' if c.noise > 0 else 'no noise'}, {SENSORS.get(c.env, 'sensor')} {'on' if c.sensor else 'off'}"
         return md, panel, model
     if table == "table3":
-        keys = sorted({(r["cfg"].agent, r["cfg"].reward, r["cfg"].interactions) for r in runs},
+        keys = sorted({(c.agent, c.reward, c.interactions) for c in planned},
                       key=lambda k: (list(MODELS).index(k[0]) if k[0] in MODELS else 9, k[1], k[2]))
 
         def label(k):
             paper_n = PAPER_TABLE3.get(k[:2], ("?",))[0]
             return f"{MODELS.get(k[0], k[0])} | {k[1]} | {k[2]} (paper {paper_n})"
 
-        md = _grid(runs, lambda c: (c.agent, c.reward, c.interactions), lambda c: c.env, keys, envs, label,
+        md = _grid(runs, planned, lambda c: (c.agent, c.reward, c.interactions), lambda c: c.env, keys, envs, label,
                    [ENVS.get(e, e) for e in envs], lambda k, e: PAPER_TABLE3.get(k[:2], (None, {}))[1].get(e),
                    row_head=("Model", "Reward", "Interactions"))
         return md, lambda c: ENVS.get(c.env, c.env), lambda c: f"{model(c)}, {c.reward}, {c.interactions}"
@@ -220,7 +221,7 @@ def write(spec, cells, out: Path) -> str:
     runs = load(out, cells)
     if not runs:
         return ""
-    table, panel_of, line_of = _layout(spec.table, runs)
+    table, panel_of, line_of = _layout(spec.table, runs, [r.cfg for c in cells for r in c.runs])
     devices = sorted({f"{r['summary']['devices']} x {r['summary']['device_kind']}" for r in runs})
     walls = {(r["cell"], r["summary"]["group"]): r["summary"]["wall_s"] for r in runs}  # runs of a group share it
     md = "\n\n".join([

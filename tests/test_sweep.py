@@ -320,6 +320,14 @@ def test_paper_layouts_render(name, tmp_path):
         part = tables._layout(spec.table, [r for r in runs if not (r["cfg"].agent == "sac" and r["cfg"].sensor)])[0]
         sac_line = next(line for line in part.splitlines() if line.startswith("| SAC |"))
         assert sac_line.count("not run [paper 0%]") == 4 and "x [paper" not in sac_line
+        # columns come from the spec, not from what has finished: with no lever depth run done,
+        # its columns stay, each entry "not run"
+        planned = [r["cfg"] for r in runs]
+        part = tables._layout(spec.table, [r for r in runs if not (r["cfg"].env == "lever" and r["cfg"].sensor)],
+                              planned)[0]
+        head, sacgmm = part.splitlines()[0], next(x for x in part.splitlines() if x.startswith("| SAC-GMM |"))
+        assert head == lines[0] and "Lever Sliding, with noise, with depth" in head
+        assert sacgmm.endswith("| not run [paper 81%] | 50 ± 0% (n=5) [paper 42%] | not run [paper 52%] |"), sacgmm
     if name == "table3":
         assert "| SAC | dense | 61440 (paper 60K) |" in md and "[paper 30%]" in md and "[paper 81%]" in md
     if name == "door":
