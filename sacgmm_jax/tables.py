@@ -75,10 +75,11 @@ def _stats(runs: list[dict]) -> str:
     return text + (f", {bad} diverged" if bad else "")
 
 
-def _entry(runs: list[dict], paper) -> str:
-    # "x": not applicable (the paper's "x" too); "not run": a cell the sweep has not finished yet
-    ours = _stats(runs) if runs else ("x" if paper is None else "not run")
-    theirs = "x" if paper is None else f"{paper}%"
+def _entry(runs: list[dict], paper, planned: bool) -> str:
+    # "x": not in the sweep (the paper's "x": not applicable); "not run": planned, not finished yet;
+    # "[paper -]": a cell the sweep runs that the paper does not report
+    ours = _stats(runs) if runs else ("not run" if planned else "x")
+    theirs = f"{paper}%" if paper is not None else ("-" if planned else "x")
     return f"{ours} [paper {theirs}]"
 
 
@@ -96,7 +97,7 @@ def _grid(runs: list[dict], planned: list, row_of: Callable, col_of: Callable, r
     head = "| " + " | ".join(list(row_head) + [col_labels[i] for i in cols_present]) + " |"
     lines = [head, "|" + " --- |" * (len(cols_present) + len(row_head))]
     for row in rows:
-        cells = [_entry(by.get((row, cols[i]), []), paper(row, cols[i])) for i in cols_present]
+        cells = [_entry(by.get((row, cols[i]), []), paper(row, cols[i]), (row, cols[i]) in keys) for i in cols_present]
         lines.append(f"| {row_label(row)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -59,7 +59,8 @@ def test_expert_succeeds(lever):
 
 
 def test_expert_two_cm_off_fails(lever):
-    # off across the track: the pads straddle empty space, the beam never breaks, the lever stays
+    # off across the track: the beam between the pads misses the post, so the grasp never closes,
+    # the expert (who pulls only once grasped) never pulls, and the lever stays
     succeeded, progress, grasped = checks.run_expert(lever, 20, np.array([0.0, 0.02, 0.0]), 120)
     assert not succeeded.any() and not grasped.any()
     assert np.all(progress < 0.005), progress

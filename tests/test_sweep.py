@@ -316,13 +316,14 @@ def test_paper_layouts_render(name, tmp_path):
         gmm = next(line for line in lines if line.startswith("| GMM |"))
         assert gmm.count("x [paper x]") == 4 and "[paper 20%]" in gmm and "[paper 39%]" in gmm
         assert "50 ± 0% (n=5) [paper 86%]" in next(line for line in lines if line.startswith("| SAC-GMM |"))
-        # a cell not yet run reads "not run", not the paper's "x" (not applicable)
-        part = tables._layout(spec.table, [r for r in runs if not (r["cfg"].agent == "sac" and r["cfg"].sensor)])[0]
+        # a planned cell not yet run reads "not run", not the paper's "x" (not applicable)
+        planned = [r["cfg"] for r in runs]
+        part = tables._layout(spec.table, [r for r in runs if not (r["cfg"].agent == "sac" and r["cfg"].sensor)],
+                              planned)[0]
         sac_line = next(line for line in part.splitlines() if line.startswith("| SAC |"))
         assert sac_line.count("not run [paper 0%]") == 4 and "x [paper" not in sac_line
         # columns come from the spec, not from what has finished: with no lever depth run done,
         # its columns stay, each entry "not run"
-        planned = [r["cfg"] for r in runs]
         part = tables._layout(spec.table, [r for r in runs if not (r["cfg"].env == "lever" and r["cfg"].sensor)],
                               planned)[0]
         head, sacgmm = part.splitlines()[0], next(x for x in part.splitlines() if x.startswith("| SAC-GMM |"))
@@ -332,5 +333,8 @@ def test_paper_layouts_render(name, tmp_path):
         assert "| SAC | dense | 61440 (paper 60K) |" in md and "[paper 30%]" in md and "[paper 81%]" in md
     if name == "door":
         assert "Door Opening" in lines[0] and "[paper 90%]" in md
+        # the paper reports no SAC on the door: "-", not its "x" (not applicable)
+        part = tables._layout(spec.table, [r for r in runs if r["cfg"].agent != "sac"], [r["cfg"] for r in runs])[0]
+        assert "| SAC | not run [paper -] |" in part, part
     tables.plot_curves(runs, tmp_path / "c.png", panel_of, line_of, name)
     assert (tmp_path / "c.png").stat().st_size > 1000

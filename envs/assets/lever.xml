@@ -33,13 +33,16 @@
       <geom name="palm" type="box" size="0.04 0.015 0.008" pos="0 0 0.035" mass="0.5" rgba="0.25 0.25 0.28 1" group="1"/>
       <site name="tcp" pos="0 0 0" size="0.004"/>
       <!-- the fingers close along x, the lever's slide direction, so pulling pushes on a pad face -->
+      <!-- 40 mm wide pads (y): with 20 mm ones a 5-10 mm error across the track already lost the
+           handle, and the GMM's success at 1 cm target noise was 30% (BENCHMARKS.md "Which target error
+           each task tolerates") -->
       <body name="finger_l" pos="-0.03 0 0" gravcomp="1">
         <joint name="finger_l" type="slide" axis="1 0 0" range="0 0.025" damping="5" armature="0.01"/>
-        <geom name="pad_l" type="box" size="0.005 0.01 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
+        <geom name="pad_l" type="box" size="0.005 0.02 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
       </body>
       <body name="finger_r" pos="0.03 0 0" gravcomp="1">
         <joint name="finger_r" type="slide" axis="-1 0 0" range="0 0.025" damping="5" armature="0.01"/>
-        <geom name="pad_r" type="box" size="0.005 0.01 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
+        <geom name="pad_r" type="box" size="0.005 0.02 0.025" mass="0.05" rgba="0.2 0.7 0.3 1" group="1"/>
       </body>
     </body>
 

@@ -21,6 +21,7 @@ reward: sparse
 reward_scale: 100.0
 episode_steps: 300
 image_size: 64
+camera_fovy: 0.0
 time_aware: false
 sac:
   hidden:
@@ -41,6 +42,7 @@ sac:
   - 2
   - 2
   - 2
+  spatial_softmax: false
   target_entropy: null
   actor_lr: 0.0003
   critic_lr: 0.0003
@@ -51,6 +53,7 @@ sac:
   init_alpha: 0.1
   lambda_z: 1.0e-06
   decoder_weight_decay: 1.0e-07
+  state_prediction: 0.0
 delta:
   adapt_priors: true
   adapt_means: true

@@ -53,6 +53,7 @@ sac:
   init_alpha: 0.1
   lambda_z: 1.0e-06
   decoder_weight_decay: 1.0e-07
+  state_prediction: 0.0
 delta:
   adapt_priors: true
   adapt_means: true
