@@ -3,7 +3,7 @@
 `env = envs.make("peg", target_noise=0.0)`; `state = env.reset(key)`;
 `state = env.step(state, action)`.
 """
-from envs.base import EnvConfig, MjxEnv, State, make, names, register
+from envs.base import EnvConfig, MjxEnv, State, make, model_digest, names, register
 from envs import peg  # noqa: F401  (registers "peg")
 from envs.peg import PegConfig, PegEnv
 from envs import lever, door  # noqa: F401  (registers "lever", "door")
@@ -12,5 +12,5 @@ from envs.lever import LeverConfig, LeverEnv
 
 __all__ = [
     "DoorConfig", "DoorEnv", "EnvConfig", "LeverConfig", "LeverEnv", "MjxEnv", "PegConfig", "PegEnv", "State",
-    "make", "names", "register",
+    "make", "model_digest", "names", "register",
 ]

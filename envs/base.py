@@ -7,8 +7,10 @@ they batch with `vmap` and run inside `jit` / `lax.scan`.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 from typing import Any, Callable, ClassVar
+from xml.etree import ElementTree
 
 import jax
 import jax.numpy as jnp
@@ -155,6 +157,20 @@ def register(name: str, factory: Callable[..., MjxEnv]) -> None:
 
 def names() -> list[str]:
     return sorted(_REGISTRY)
+
+
+def model_digest(name: str) -> str | None:
+    """First 12 hex digits of the sha256 of env `name`'s MJCF in canonical form (comments and
+    layout whitespace dropped); None for an env without one.
+
+    Stored with a sweep's finished runs, so a run made on an edited scene is not taken for done."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; valid envs: {names()}")
+    xml = getattr(_REGISTRY[name], "xml_name", "")
+    if not xml:
+        return None
+    canonical = ElementTree.canonicalize(from_file=str(ASSETS / xml), strip_text=True)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:12]
 
 
 def make(name: str, config: EnvConfig | None = None, **overrides) -> MjxEnv:

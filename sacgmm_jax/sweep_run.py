@@ -30,6 +30,8 @@ import numpy as np
 import yaml
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+import envs
+
 from sacgmm_jax import config as config_lib
 from sacgmm_jax import distributed, memory, run as run_lib, settings as settings_lib, sweep, tables, trainer
 
@@ -47,6 +49,12 @@ def _saved_config(d: Path, cfg_type) -> dict:
         raise ValueError(f"{d} holds a finished run whose config no longer loads: {e}") from None
 
 
+def _same_model(d: Path, env: str) -> bool:
+    """The finished run in `d` ran on env's current MJCF (runs from before digests were stored pass)."""
+    summary = json.loads((d / "summary.json").read_text())
+    return "model" not in summary or summary["model"] == envs.model_digest(env)
+
+
 def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
     d = _run_dir(out, cell, r)
     if not (d / "summary.json").exists():
@@ -54,6 +62,9 @@ def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
     if _saved_config(d, type(r.cfg)) != config_lib.to_dict(r.cfg):
         raise ValueError(f"{d} holds a finished run with a different config; the spec changed since it ran: "
                          "use a new output directory (or delete that run)")
+    if not _same_model(d, r.cfg.env):
+        raise ValueError(f"{d} holds a finished run made on another version of the {r.cfg.env!r} scene "
+                         f"(envs/assets/ changed since it ran): use a new output directory (or delete that run)")
     return True
 
 
@@ -67,7 +78,9 @@ def _reuse(sources: list[str | Path], pending: list[tuple[sweep.Cell, list[sweep
         if not (src / "cells").is_dir():
             raise ValueError(f"--reuse {str(src)!r}: not a sweep output directory (no cells/ in it)")
         for summary in sorted((src / "cells").glob("*/*/summary.json")):
-            found.setdefault(yaml.safe_dump(_saved_config(summary.parent, cfg_type)), summary.parent)
+            cfg = _saved_config(summary.parent, cfg_type)
+            if _same_model(summary.parent, cfg["env"]):
+                found.setdefault(yaml.safe_dump(cfg), summary.parent)
     still, n = [], 0
     for cell, runs in pending:
         left = []
@@ -272,7 +285,7 @@ def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: di
         "interactions": decisions, "env_steps": env_steps,
         "final": final if diverged is None else None,
         "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
-        "diverged": diverged, "values": r.values,
+        "diverged": diverged, "values": r.values, "model": envs.model_digest(cfg.env),
         # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
         # previous cell ran (with compile_ahead) or, for the first cell, before
         "wall_s": wall_s, "build_s": build_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),

@@ -7,11 +7,13 @@ compiles take seconds each; the trainer's own tests cover the MJX envs.
 import contextlib
 import io
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import envs
 import multiprocess
 import point_env
 from point_env import linear_skill
@@ -200,6 +202,33 @@ def test_changed_spec_in_same_out_dir_is_an_error(swept):
     spec = dict(SPEC, base={**BASE, "episode_steps": 20})
     with pytest.raises(ValueError, match="different config; the spec changed"):
         sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
+
+
+def test_run_made_on_an_edited_scene_is_not_taken_for_done(swept, tmp_path, monkeypatch):
+    out = tmp_path / "copy"
+    shutil.copytree(swept["out"], out)
+    summary = json.loads(next((out / "cells").glob("*/*/summary.json")).read_text())
+    assert "model" in summary                   # None here: the point env has no MJCF
+    monkeypatch.setattr(sweep_run.envs, "model_digest", lambda name: "0123456789ab")
+    spec = sweep.SweepSpec.from_dict(SPEC)
+    with pytest.raises(ValueError, match="another version of the 'point' scene"):
+        sweep_run.run_sweep(spec, out, prepare=point_prepare(), progress=False)
+    # nor is it reused by another sweep
+    pending = [(c, list(c.runs)) for c in sweep.expand(spec)]
+    assert sweep_run._reuse([out], pending, tmp_path / "new", type(pending[0][0].cfg)) == pending
+
+
+def test_model_digest_ignores_comments_and_layout(tmp_path, monkeypatch):
+    lever = (envs.base.ASSETS / "lever.xml").read_text()
+    digest = envs.model_digest("lever")
+    assert digest is not None and len(digest) == 12 and digest != envs.model_digest("door")
+    monkeypatch.setattr(envs.base, "ASSETS", tmp_path)
+    (tmp_path / "lever.xml").write_text("<!-- a note -->\n" + lever.replace("\n", "\n\n"))
+    assert envs.model_digest("lever") == digest
+    (tmp_path / "lever.xml").write_text(lever.replace('size="0.005 0.02 0.025"', 'size="0.005 0.01 0.025"'))
+    assert envs.model_digest("lever") != digest
+    with pytest.raises(ValueError, match="unknown env 'kitchen'"):
+        envs.model_digest("kitchen")
 
 
 def test_only_runs_the_selected_runs(point, tmp_path):
