@@ -43,7 +43,6 @@ sac:
   - 2
   - 2
   spatial_softmax: false
-  recon_weighting: uniform
   target_entropy: null
   actor_lr: 0.0003
   critic_lr: 0.0003
