@@ -26,7 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config key for every run, on top of the spec's base (YAML value)")
     p.add_argument("--only", action="append", default=[], metavar="AXIS=V1,V2",
-                   help="run only the runs with these axis values (repeatable), e.g. --only env=lever "
+                   help="run only the runs with these axis values, or values of a key a bundle axis sets (repeatable), e.g. --only env=lever "
                         "--only agent=sacgmm,gmm; the table shows every finished run")
     p.add_argument("--memory-limit", dest="memory_limit",
                    help="usable memory per device, e.g. 16GiB (default: the device's free memory, or host RAM)")

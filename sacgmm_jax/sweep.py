@@ -266,18 +266,29 @@ def expand(spec: SweepSpec) -> list[Cell]:
 
 
 def select(spec: SweepSpec, cells: list[Cell], only: dict[str, list]) -> list[Run]:
-    """The runs of `cells` whose axis values match `only` (axis name -> allowed values; a run
-    passes if, for every axis named, its value is one of those given). Empty `only`: every run."""
-    for axis, values in only.items():
-        if axis not in spec.axes:
-            raise ValueError(f"--only names {axis!r}, not an axis of sweep {spec.name!r}; its axes: {list(spec.axes)}")
-        if _is_bundle(spec.axes[axis]):
-            raise ValueError(f"--only cannot select on bundle axis {axis!r}; select on another axis")
-        missing = [v for v in values if v not in spec.axes[axis]]
+    """The runs of `cells` whose values match `only` (name -> allowed values; a run passes if, for
+    every name, its value is one of those given). A name is a plain axis or a config key that a
+    bundle axis sets (Table III's `agent`, inside its `model` bundle). Empty `only`: every run."""
+    bundled = {k: axis for axis, vs in spec.axes.items() if _is_bundle(vs) for k in _axis_keys(vs)}
+    for name, values in only.items():
+        if name in spec.axes and _is_bundle(spec.axes[name]):
+            raise ValueError(f"--only cannot select on bundle axis {name!r}; select on a key it sets: "
+                             f"{_axis_keys(spec.axes[name])}")
+        if name in spec.axes:
+            allowed = list(spec.axes[name])
+        elif name in bundled:
+            allowed = list(dict.fromkeys(v[name] for v in spec.axes[bundled[name]] if name in v))
+        else:
+            raise ValueError(f"--only names {name!r}, not an axis of sweep {spec.name!r} nor a key one of "
+                             f"its bundles sets; its axes: {list(spec.axes)}, bundled keys: {list(bundled)}")
+        missing = [v for v in values if v not in allowed]
         if missing or not values:
-            raise ValueError(f"--only {axis}: value(s) {missing or values} not on the axis; its values: "
-                             f"{list(spec.axes[axis])}")
-    picked = [r for c in cells for r in c.runs if all(r.values[a] in vs for a, vs in only.items())]
+            raise ValueError(f"--only {name}: value(s) {missing or values} not on the axis; its values: {allowed}")
+
+    def value(run: Run, name: str) -> Any:
+        return run.values[name] if name in spec.axes else config_value(run.cfg, name)
+
+    picked = [r for c in cells for r in c.runs if all(value(r, n) in vs for n, vs in only.items())]
     if not picked:
         raise ValueError(f"--only {only} matches no run of sweep {spec.name!r}")
     return picked

@@ -252,11 +252,16 @@ def test_only_runs_the_selected_runs(point, tmp_path):
     with pytest.raises(ValueError, match=r"config no longer loads: unknown config key\(s\) \['retired_key'\]"):
         sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"]})
     cells = sweep.expand(spec)
-    for only, message in [({"env": ["point"]}, r"--only names 'env', not an axis of sweep 'point'; its axes"),
-                          ({"setting": [0]}, r"cannot select on bundle axis 'setting'"),
-                          ({"agent": ["ppo"]}, r"--only agent: value\(s\) \['ppo'\] not on the axis")]:
+    for only, message in [({"env": ["point"]}, r"--only names 'env', not an axis of sweep 'point' nor a key one of its bundles sets; its axes"),
+                          ({"setting": [0]}, r"cannot select on bundle axis 'setting'; select on a key it sets: \['noise'"),
+                          ({"agent": ["ppo"]}, r"--only agent: value\(s\) \['ppo'\] not on the axis"),
+                          ({"noise": [0.05]}, r"--only noise: value\(s\) \[0.05\] not on the axis; its values: \[0.01, 0.0\]")]:
         with pytest.raises(ValueError, match=message):
             sweep.select(spec, cells, only)
+    # A key a bundle sets selects like an axis (Table III's agent, inside its model bundle).
+    picked = sweep.select(spec, cells, {"noise": [0.0], "agent": ["sac"]})
+    assert sorted(r.values["seed"] for r in picked) == [0, 1]
+    assert all(r.cfg.noise == 0.0 and r.cfg.sac.actor_lr == 1e-3 and r.cfg.agent == "sac" for r in picked)
 
 
 @pytest.mark.parametrize("processes", [1, 2])
