@@ -36,7 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
-    from sacgmm_jax import distributed
+    from sacgmm_jax.experiment import distributed
 
     distributed.add_flags(p)
     return p
@@ -59,13 +59,13 @@ def main(argv: list[str] | None = None) -> int:
         only.setdefault(axis.strip(), []).extend(yaml.safe_load(v) for v in values.split(","))
     import jax
 
-    from sacgmm_jax import distributed
+    from sacgmm_jax.experiment import distributed
 
     try:
         distributed.initialize_from_flags(args)
     except ValueError as e:
         parser.error(str(e))
-    from sacgmm_jax import sweep, sweep_run
+    from sacgmm_jax.experiment import sweep_spec as sweep, sweep as sweep_run
 
     try:
         spec = sweep.SweepSpec.load(args.spec, overrides)

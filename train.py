@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent
 SHORT = {  # flag -> config key
     "env": "env", "agent": "agent", "num_envs": "num_envs", "seed": "seed", "steps": "interactions",
     "noise": "noise", "reward": "reward",
@@ -37,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default runs/<env>_<agent>_s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
-    from sacgmm_jax import distributed
+    from sacgmm_jax.experiment import distributed
 
     distributed.add_flags(p)
     return p
@@ -45,8 +43,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def parse(argv: list[str]):
     """(TrainConfig, args) from the command line; errors name the bad flag or key."""
-    from sacgmm_jax import config as config_lib
-    from sacgmm_jax.trainer import TrainConfig
+    from sacgmm_jax.experiment import config as config_lib
+    from sacgmm_jax.refine.trainer import TrainConfig
 
     parser = _parser()
     args, rest = parser.parse_known_args(argv)
@@ -81,20 +79,7 @@ def parse(argv: list[str]):
         overrides["sensor"] = "false"
 
     try:
-        cfg = TrainConfig()
-        env = overrides.get("env", cfg.env)
-        agent = overrides.get("agent", cfg.agent)
-        import envs
-
-        if env not in envs.names():
-            raise ValueError(f"unknown env {env!r}; valid envs: {envs.names()}")
-        layers = [ROOT / "configs" / "envs" / f"{env}.yaml", ROOT / "configs" / "agents" / f"{agent}.yaml"]
-        for path in layers:
-            if path.exists():
-                cfg = config_lib.load_yaml(cfg, path)
-        for path in args.config:
-            cfg = config_lib.load_yaml(cfg, path)
-        cfg = config_lib.apply_overrides(cfg, overrides)
+        cfg = config_lib.resolve(overrides, tuple(args.config))
     except ValueError as e:
         parser.error(str(e))
     return cfg, args
@@ -102,7 +87,7 @@ def parse(argv: list[str]):
 
 def main(argv: list[str] | None = None) -> int:
     cfg, args = parse(sys.argv[1:] if argv is None else argv)
-    from sacgmm_jax import distributed, run as run_lib
+    from sacgmm_jax.experiment import distributed, run as run_lib
 
     try:
         distributed.initialize_from_flags(args)

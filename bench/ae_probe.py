@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sacgmm_jax import autoencoder as ae
+from sacgmm_jax.rl import autoencoder as ae
 
 
 def blob_images(key, n, channels, size, sigma=3.0):

@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sacgmm_jax import gmm as G
-from sacgmm_jax import gmr
+from sacgmm_jax.skill import gmm as G
+from sacgmm_jax.skill import gmr
 
 SETTINGS = {"k7_in2_out2": (7, 2, 2), "k3_in3_out3": (3, 3, 3)}
 

@@ -31,8 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sacgmm_jax import demos as D
-from sacgmm_jax import ds, ds_metrics, seds, stability
+from sacgmm_jax.skill import trajectories as D
+from sacgmm_jax.skill import ds, metrics as ds_metrics, seds, stability
 
 PUBLISHED = {"SEDS-MSE": 6.34, "LPV-DS (best)": 5.19}
 

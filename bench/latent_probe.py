@@ -28,7 +28,9 @@ import numpy as np
 import optax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sacgmm_jax import agents, checkpoint, config as config_lib, run as run_lib, sac, trainer  # noqa: E402
+from sacgmm_jax.refine import agents, trainer  # noqa: E402
+from sacgmm_jax.experiment import checkpoint, config as config_lib, run as run_lib  # noqa: E402
+from sacgmm_jax.rl import sac  # noqa: E402
 
 
 def ridge_rmse(x, y, n_fit, lam=1e-3):

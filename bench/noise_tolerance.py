@@ -19,8 +19,9 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sacgmm_jax import agents, config, run, trainer  # noqa: E402
-from sacgmm_jax import skill as skill_lib  # noqa: E402
+from sacgmm_jax.refine import agents, trainer  # noqa: E402
+from sacgmm_jax.experiment import config, run  # noqa: E402
+from sacgmm_jax.refine import skill_fit as skill_lib  # noqa: E402
 
 
 def main() -> None:

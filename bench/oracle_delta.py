@@ -24,8 +24,9 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sacgmm_jax import adapt, agents, run, trainer  # noqa: E402
-from sacgmm_jax import skill as skill_lib  # noqa: E402
+from sacgmm_jax.refine import adapt, agents, trainer  # noqa: E402
+from sacgmm_jax.experiment import run  # noqa: E402
+from sacgmm_jax.refine import skill_fit as skill_lib  # noqa: E402
 
 
 def oracle_action(state, k: int, dim: int, cfg: adapt.DeltaConfig, mean_scale: float) -> jax.Array:

@@ -17,7 +17,8 @@ import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import train  # noqa: E402
-from sacgmm_jax import agents, run  # noqa: E402
+from sacgmm_jax.refine import agents  # noqa: E402
+from sacgmm_jax.experiment import run  # noqa: E402
 
 
 def main():

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.pendulum import Pendulum
-from sacgmm_jax import sac, sac_loop
+from sacgmm_jax.rl import sac, single_env_loop as sac_loop
 
 
 def make_train(env, config, loop, chunk):

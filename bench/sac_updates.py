@@ -18,7 +18,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from sacgmm_jax import replay, sac
+from sacgmm_jax.rl import replay, sac
 
 
 def obs_spec(mode, channels, size):

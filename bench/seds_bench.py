@@ -19,8 +19,8 @@ import time
 import jax
 import numpy as np
 
-from sacgmm_jax import demos as D
-from sacgmm_jax import seds
+from sacgmm_jax.skill import trajectories as D
+from sacgmm_jax.skill import seds
 
 
 def _timed(fn, repeats):

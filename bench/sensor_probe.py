@@ -25,7 +25,7 @@ import optax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
-from sacgmm_jax import autoencoder as ae  # noqa: E402
+from sacgmm_jax.rl import autoencoder as ae  # noqa: E402
 
 
 class Probe(nn.Module):

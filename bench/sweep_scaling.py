@@ -22,7 +22,8 @@ import numpy as np
 from jax.sharding import Mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sacgmm_jax import run as run_lib, settings as settings_lib, sweep, sweep_run  # noqa: E402
+from sacgmm_jax.experiment import run as run_lib, sweep_spec as sweep, sweep as sweep_run  # noqa: E402
+from sacgmm_jax.refine import settings as settings_lib  # noqa: E402
 
 
 def main() -> None:

@@ -26,7 +26,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train  # noqa: E402
-from sacgmm_jax import agents, autoencoder as ae, run, skill as skill_lib  # noqa: E402
+from sacgmm_jax.refine import agents, skill_fit as skill_lib  # noqa: E402
+from sacgmm_jax.rl import autoencoder as ae  # noqa: E402
+from sacgmm_jax.experiment import run  # noqa: E402
 from sensor_probe import fit_regressor  # noqa: E402
 
 

@@ -29,7 +29,7 @@ from mujoco import mjx
 import numpy as np
 
 from envs import camera
-from envs.base import State, register
+from envs.base import State
 from envs.handle_task import HandleTaskConfig, HandleTaskEnv
 
 
@@ -142,6 +142,3 @@ class DoorEnv(HandleTaskEnv):
 
     def render_sensor(self, model: mjx.Model, data: mjx.Data) -> jax.Array:
         return camera.rgb_image(self.camera, model, data)
-
-
-register("door", DoorEnv)

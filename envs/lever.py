@@ -16,7 +16,6 @@ import mujoco
 from mujoco import mjx
 
 from envs import camera
-from envs.base import register
 from envs.handle_task import HandleTaskConfig, HandleTaskEnv
 
 LIGHT_ON = (1.0, 0.9, 0.2, 1.0)
@@ -76,6 +75,3 @@ class LeverEnv(HandleTaskEnv):
     def decorate_scene(self, mj_model: mujoco.MjModel, mj_data: mujoco.MjData) -> None:
         if mj_data.qpos[self.progress_adr] >= self.success_threshold:
             mj_model.geom("light").rgba = LIGHT_ON
-
-
-register("lever", LeverEnv)

@@ -36,7 +36,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs import expert, tactile
-from envs.base import ASSETS, EnvConfig, MjxEnv, State, is_unstable, register
+from envs.base import ASSETS, EnvConfig, MjxEnv, State, is_unstable
 
 _PEG_HALF_WIDTH = 0.025
 _BOARD_HALF_WIDTH = 0.1
@@ -264,6 +264,3 @@ class PegEnv(MjxEnv):
             state.obs["pose"], target, hover=cfg.expert_hover, depth=cfg.expert_depth,
             align_tol=cfg.expert_align_tol, gain=cfg.expert_gain, max_speed=cfg.max_speed,
         )
-
-
-register("peg", PegEnv)

@@ -1,7 +1,9 @@
 """sacgmm_jax: SAC-GMM skill learning and refinement in JAX.
 
-Modules: `gmm` (the mixture pytree and densities), `gmr` (regression), `em` (fitting),
-`seds` (stable dynamical systems), `ds` (rollouts), `demos` (demonstration handling),
-and the SAC stack (`networks`, `autoencoder`, `replay`, `sac`).
+Four parts, each importing only the ones before it (the envs live apart, in `envs/`):
+  skill       GMM, EM, GMR, SEDS: the skill and how to fit it (jax, numpy only)
+  rl          soft actor-critic, its networks, autoencoder and replay buffer (flax, optax)
+  refine      SAC-GMM: SAC adapting the skill on an env, as one compiled program
+  experiment  configs, the host loop, sweeps, tables, checkpoints (imported by nothing here)
 """
 __version__ = "0.1.0"

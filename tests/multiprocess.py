@@ -28,7 +28,7 @@ def run(code: str, processes: int, devices_per_process: int, timeout: float) -> 
     procs = []
     for pid in range(processes):
         init = f"distributed.initialize('localhost:{port}', {processes}, {pid}); " if processes > 1 else ""
-        prelude = (f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r}); from sacgmm_jax import distributed; "
+        prelude = (f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r}); from sacgmm_jax.experiment import distributed; "
                    f"{init}import jax; "
                    f"assert jax.process_count() == {processes} and jax.device_count() == {processes * devices_per_process}; ")
         procs.append(subprocess.Popen([sys.executable, "-c", prelude + code], cwd=ROOT, env=env, text=True,

@@ -16,8 +16,8 @@ import pytest
 
 import envs
 from envs.base import EnvConfig, State, replace_config
-from sacgmm_jax import gmm as gmm_lib
-from sacgmm_jax import skill as skill_lib
+from sacgmm_jax.skill import gmm as gmm_lib
+from sacgmm_jax.refine import skill_fit as skill_lib
 
 
 @dataclasses.dataclass(frozen=True)

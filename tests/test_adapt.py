@@ -3,9 +3,9 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from sacgmm_jax import gmm as gmm_lib
-from sacgmm_jax import gmr, seds, stability
-from sacgmm_jax.adapt import DeltaConfig, action_dim, apply_delta
+from sacgmm_jax.skill import gmm as gmm_lib
+from sacgmm_jax.skill import gmr, seds, stability
+from sacgmm_jax.refine.adapt import DeltaConfig, action_dim, apply_delta
 
 
 def _random_gmm(key, k=3, d=6):

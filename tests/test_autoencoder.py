@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sacgmm_jax import autoencoder as ae
+from sacgmm_jax.rl import autoencoder as ae
 
 
 def blobs(key, n, channels, size):

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import train
-from sacgmm_jax import skill as skill_lib
+from sacgmm_jax.refine import skill_fit as skill_lib
 
 
 def _error(capsys, argv):

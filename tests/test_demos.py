@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_filter
 
-from sacgmm_jax import demos as D
+from sacgmm_jax.skill import trajectories as D
 
 
 def _circle_demo(n, t_end=2.0, target=(1.0, -2.0)):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from sacgmm_jax import ds, ds_metrics
+from sacgmm_jax.skill import ds, metrics as ds_metrics
 
 A2 = np.array([[-1.0, 2.0], [-2.0, -0.5]])  # stable spiral
 A3 = np.array([[-0.7, 1.0, 0.0], [-1.0, -0.7, 0.3], [0.0, -0.3, -0.2]])

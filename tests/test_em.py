@@ -4,8 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sacgmm_jax import em
-from sacgmm_jax import gmm as G
+from sacgmm_jax.skill import em
+from sacgmm_jax.skill import gmm as G
 
 K = 3
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs.demos import expert_episode
+from envs.expert_demos import expert_episode
 
 NAMES = envs.names()
 
@@ -75,15 +75,16 @@ def test_reset_deterministic_noisy_target_sensor_off(name):
 
 def test_demo_cache_is_keyed_by_the_model(env):
     """Demos cached for one MuJoCo model are not reused after the model changes (an edited XML)."""
-    from sacgmm_jax import run, trainer
+    from sacgmm_jax.experiment import caches
+    from sacgmm_jax.refine import trainer
 
     cfg = trainer.TrainConfig(cache_dir="/tmp/cache")
-    path = run.demo_cache_path(env, cfg)
-    assert path == run.demo_cache_path(env, cfg)
+    path = caches.demo_cache_path(env, cfg)
+    assert path == caches.demo_cache_path(env, cfg)
     old = env.mj_model.geom_size[0].copy()
     env.mj_model.geom_size[0] *= 1.01
     try:
-        assert run.demo_cache_path(env, cfg) != path
+        assert caches.demo_cache_path(env, cfg) != path
     finally:
         env.mj_model.geom_size[0] = old
-    assert run.demo_cache_path(env, cfg) == path
+    assert caches.demo_cache_path(env, cfg) == path

@@ -6,9 +6,9 @@ import pytest
 
 import envs
 import handle_task_checks as checks
-from envs.demos import collect_demos
+from envs.expert_demos import collect_demos
 from envs.lever import LeverConfig, LeverEnv
-from sacgmm_jax.trainer import TrainConfig
+from sacgmm_jax.refine.trainer import TrainConfig
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from mujoco import mjx
 import envs
 from envs import expert
 from envs.base import ASSETS
-from envs.demos import collect_demos, load_demos, save_demos
+from envs.expert_demos import collect_demos, load_demos, save_demos
 
 B = 4
 

@@ -6,7 +6,7 @@ import pytest
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
-from sacgmm_jax import gmm as G
+from sacgmm_jax.skill import gmm as G
 from sacgmm_jax._compat import enable_x64
 
 

@@ -6,8 +6,8 @@ import pytest
 from gmr import GMM as GmrGMM
 from scipy.special import logsumexp
 
-from sacgmm_jax import gmm as G
-from sacgmm_jax import gmr
+from sacgmm_jax.skill import gmm as G
+from sacgmm_jax.skill import gmr
 from sacgmm_jax._compat import enable_x64
 
 # (K, joint dim D, input indices): K in {1, 3, 7}, D 2..6, contiguous and non-contiguous inputs.

@@ -18,9 +18,9 @@ import pytest
 
 import multiprocess
 from point_env import PointEnv, linear_skill
-from sacgmm_jax import adapt
-from sacgmm_jax import run as run_lib
-from sacgmm_jax import trainer
+from sacgmm_jax.refine import adapt
+from sacgmm_jax.experiment import run as run_lib
+from sacgmm_jax.refine import trainer
 
 
 def _cfg(delta: adapt.DeltaConfig) -> trainer.TrainConfig:

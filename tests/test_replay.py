@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sacgmm_jax import replay
+from sacgmm_jax.rl import replay
 
 
 def _scalar_spec():

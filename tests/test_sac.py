@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import norm
 
 from envs.pendulum import Pendulum, angle_normalize
-from sacgmm_jax import networks, replay, sac, sac_loop
+from sacgmm_jax.rl import networks, replay, sac, single_env_loop as sac_loop
 from sacgmm_jax._compat import enable_x64
 
 SMALL = sac.SacConfig(hidden=(64, 64), batch_size=32)
@@ -128,7 +128,7 @@ def _run(key, buffer, train_steps):
 def test_layer_norm_critic_stays_bounded_far_from_the_data():
     """A LayerNorm critic's Q is bounded however far the input lies (what keeps it from running
     away on unseen actions); a plain critic's grows with the input. Copies stay independent."""
-    from sacgmm_jax.networks import TwinCritic
+    from sacgmm_jax.rl.networks import TwinCritic
 
     s, a = jax.random.normal(jax.random.key(0), (5, 4)), jax.random.normal(jax.random.key(1), (5, 2))
     for layer_norm in (True, False):

@@ -6,9 +6,9 @@ import pytest
 from scipy.linalg import expm
 from scipy.stats import multivariate_normal
 
-from sacgmm_jax import demos as D
-from sacgmm_jax import ds, ds_metrics, gmr, seds, stability
-from sacgmm_jax.gmm import Gmm, to_gmr
+from sacgmm_jax.skill import trajectories as D
+from sacgmm_jax.skill import ds, metrics as ds_metrics, gmr, seds, stability
+from sacgmm_jax.skill.gmm import Gmm, to_gmr
 
 SHAPES = ("Angle", "Sine", "CShape")
 K_LASA = 5

@@ -17,7 +17,8 @@ import envs
 import multiprocess
 import point_env
 from point_env import linear_skill
-from sacgmm_jax import memory, run as run_lib, sweep, sweep_run, trainer
+from sacgmm_jax.experiment import memory, run as run_lib, sweep_spec as sweep, sweep as sweep_run
+from sacgmm_jax.refine import trainer
 
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
@@ -334,7 +335,7 @@ def test_group_size_and_memory_limits():
 
 @pytest.mark.parametrize("name", ["table2", "table3", "door"])
 def test_paper_layouts_render(name, tmp_path):
-    from sacgmm_jax import tables
+    from sacgmm_jax.experiment import tables
 
     spec = sweep.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml")
     cells = sweep.expand(spec)

@@ -7,8 +7,9 @@ import pytest
 
 import envs
 from point_env import linear_skill
-from sacgmm_jax import run as run_lib
-from sacgmm_jax import sac, trainer
+from sacgmm_jax.experiment import run as run_lib
+from sacgmm_jax.rl import sac
+from sacgmm_jax.refine import trainer
 
 TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4))
 
@@ -141,13 +142,13 @@ def test_nan_loss_stops_with_message_and_keeps_checkpoint(lever_program, tmp_pat
     program = dataclasses.replace(lever_program, chunk=flaky)
     with pytest.raises(run_lib.TrainingDiverged, match=r"critic_loss became NaN/inf .* after decision 2"):
         run_lib.run(lever_program.cfg, tmp_path, progress=False, program=program)
-    from sacgmm_jax import checkpoint
+    from sacgmm_jax.experiment import checkpoint
 
     assert checkpoint.manager(tmp_path / "checkpoints").latest_step() == 2
 
 
 def test_restoring_a_checkpoint_of_another_structure_names_the_problem(tmp_path):
-    from sacgmm_jax import checkpoint
+    from sacgmm_jax.experiment import checkpoint
 
     mngr = checkpoint.manager(tmp_path)
     checkpoint.save(mngr, 3, {"a": np.zeros(2), "b": np.ones(3)})

@@ -32,7 +32,7 @@ import optax
 from flax import linen as nn
 from flax import struct
 
-from sacgmm_jax.networks import activation
+from sacgmm_jax.rl.networks import activation
 
 
 def min_image_size(n_layers: int, patches: Sequence[int] = ()) -> int:

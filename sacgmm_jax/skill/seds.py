@@ -38,8 +38,8 @@ import optax.tree_utils as otu
 from flax import struct
 
 from sacgmm_jax._compat import enable_x64
-from sacgmm_jax.em import em_fit
-from sacgmm_jax.gmm import Gmm, log_pdf, log_responsibilities, responsibilities
+from sacgmm_jax.skill.em import fit_em_jit
+from sacgmm_jax.skill.gmm import Gmm, log_pdf, log_responsibilities, responsibilities
 
 OBJECTIVES = ("mse", "likelihood")
 _MIN_STD = 1e-3      # floor on every std (normalised units): the likelihood cannot collapse a component
@@ -332,7 +332,7 @@ def _scales(x, xdot, mask):
         "n_components", "objective", "learn_lyapunov", "fit_gating", "max_iter", "em_restarts", "em_max_iter"
     ),
 )
-def seds_fit(
+def fit_seds_jit(
     key: jax.Array,
     x: jax.Array,
     xdot: jax.Array,
@@ -361,7 +361,7 @@ def seds_fit(
     xn, vn = x / sx, xdot / sv
     eps_n = eps * sx / sv
     weights = mask.astype(x.dtype)
-    joint, em_info = em_fit(
+    joint, em_info = fit_em_jit(
         key, jnp.concatenate([xn, vn], axis=-1), weights, n_components, em_restarts, em_max_iter, 1e-6, reg
     )
     params0 = init_params(joint, xn, vn, mask, eps_n, reg)
@@ -453,7 +453,7 @@ def fit_seds(
     """
     x, xdot, mask = _check_fit_args(x, xdot, mask, n_components, objective, eps, max_iter, tol, batched=False)
     return _fit_host(
-        seds_fit, key, x, xdot, mask, eps=eps, tol=tol, gtol=gtol, reg=reg,
+        fit_seds_jit, key, x, xdot, mask, eps=eps, tol=tol, gtol=gtol, reg=reg,
         **_static_options(n_components, objective, learn_lyapunov, fit_gating, max_iter, em_restarts, em_max_iter),
     )
 
@@ -472,7 +472,7 @@ def fit_seds_batch(
         raise ValueError(f"need one key per data set: {b} data sets, keys of shape {np.shape(keys)}")
     eps_b = np.broadcast_to(np.asarray(eps, np.float64), (b,))
     fit = functools.partial(
-        seds_fit, tol=tol, gtol=gtol, reg=reg,
+        fit_seds_jit, tol=tol, gtol=gtol, reg=reg,
         **_static_options(n_components, objective, learn_lyapunov, fit_gating, max_iter, em_restarts, em_max_iter),
     )
 

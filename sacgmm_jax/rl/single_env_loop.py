@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from sacgmm_jax import replay, sac
+from sacgmm_jax.rl import replay, sac
 
 
 @dataclasses.dataclass(frozen=True)

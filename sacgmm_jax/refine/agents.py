@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.base import MjxEnv, State
-from sacgmm_jax import adapt, skill as skill_lib
+from sacgmm_jax.refine import adapt, skill_fit as skill_lib
 
 AGENTS = ("sacgmm", "resgmm", "sac", "gmm")
 

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from sacgmm_jax import sac
+from sacgmm_jax.rl import sac
 
 DELTA_SCALES = ("prior_scale", "mean_scale", "cov_scale", "attractor_scale")
 

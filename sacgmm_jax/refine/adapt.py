@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import logsumexp
 
-from sacgmm_jax.gmm import Gmm
+from sacgmm_jax.skill.gmm import Gmm
 
 
 @dataclasses.dataclass(frozen=True)

@@ -34,11 +34,11 @@ from typing import Any
 
 import yaml
 
-from sacgmm_jax import config as config_lib
-from sacgmm_jax import sac, trainer
-from sacgmm_jax.settings import DELTA_SCALES, VMAPPED_KEYS
+from sacgmm_jax.experiment import config as config_lib
+from sacgmm_jax.rl import sac
+from sacgmm_jax.refine import trainer
+from sacgmm_jax.refine.settings import DELTA_SCALES, VMAPPED_KEYS
 
-ROOT = Path(__file__).resolve().parents[1]
 TABLES = ("table1", "table2", "table3", "curve", "plain")
 SPEC_KEYS = ("name", "table", "base", "axes", "exclude")
 
@@ -200,21 +200,6 @@ def _check_axis(name: str, values: Any) -> tuple:
     return tuple(values)
 
 
-def resolve(overrides: dict[str, Any]) -> trainer.TrainConfig:
-    """TrainConfig with the env/agent YAML layers of train.py, then `overrides` (dotted keys)."""
-    cfg = trainer.TrainConfig()
-    env = overrides.get("env", cfg.env)
-    agent = overrides.get("agent", cfg.agent)
-    import envs
-
-    if env not in envs.names():
-        raise ValueError(f"unknown env {env!r}; valid envs: {envs.names()}")
-    for path in (ROOT / "configs" / "envs" / f"{env}.yaml", ROOT / "configs" / "agents" / f"{agent}.yaml"):
-        if path.exists():
-            cfg = config_lib.load_yaml(cfg, path)
-    return config_lib.apply_overrides(cfg, overrides)
-
-
 def compiled_part(cfg: trainer.TrainConfig) -> trainer.TrainConfig:
     """`cfg` with every vmapped key at a fixed value: equal for runs that share a compile."""
     sac_default, delta_default = sac.SacConfig(), trainer.adapt.DeltaConfig()
@@ -241,7 +226,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
         for name, v in zip(names, combo):
             values.update(v if isinstance(v, dict) else {name: v})
         try:
-            cfg = resolve({**spec.base, **values})
+            cfg = config_lib.resolve({**spec.base, **values})
         except ValueError as e:
             raise ValueError(f"run {values}: {e}") from None
         if not any(all(config_value(cfg, k) == _plain(v) for k, v in e.items()) for e in spec.exclude):

@@ -28,9 +28,9 @@ import optax
 from flax import linen as nn
 from flax import struct
 
-from sacgmm_jax import replay
-from sacgmm_jax.autoencoder import Decoder, Encoder, check_image_shape, check_layers, latent_reconstruction_loss
-from sacgmm_jax.networks import GaussianActor, TwinCritic, activation, sample_tanh_gaussian
+from sacgmm_jax.rl import replay
+from sacgmm_jax.rl.autoencoder import Decoder, Encoder, check_image_shape, check_layers, latent_reconstruction_loss
+from sacgmm_jax.rl.networks import GaussianActor, TwinCritic, activation, sample_tanh_gaussian
 
 HPARAM_NAMES = (
     "actor_lr", "critic_lr", "alpha_lr", "ae_lr", "gamma", "tau",

@@ -1,6 +1,6 @@
 """Expectation-maximisation for full-covariance Gaussian mixtures.
 
-`em_fit` is the pure, jitted core: weighted k-means++ seeding, a few Lloyd steps, then EM in
+`fit_em_jit` is the pure, jitted core: weighted k-means++ seeding, a few Lloyd steps, then EM in
 a `lax.while_loop` until the mean log-likelihood changes by less than `tol`, for several
 restarts at once, keeping the best. Per-point weights (0 for padding) let data sets of
 different lengths share one array, so `vmap` fits many data sets in one call.
@@ -18,7 +18,7 @@ from jax import lax
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import logsumexp
 
-from sacgmm_jax.gmm import Gmm
+from sacgmm_jax.skill.gmm import Gmm
 
 _LLOYD_STEPS = 10  # k-means refinement of the seeds; EM does the rest
 
@@ -159,7 +159,7 @@ def _run_one(key, x, weights, n_components, max_iter, tol, reg):
 
 
 @functools.partial(jax.jit, static_argnames=("n_components", "n_restarts"))
-def em_fit(
+def fit_em_jit(
     key: jax.Array,
     x: jax.Array,
     weights: jax.Array,
@@ -227,7 +227,7 @@ def fit_em(key, x, n_components, *, weights=None, n_restarts=5, max_iter=200, to
     """
     x, weights = _check_inputs(x, weights, n_components, n_restarts, max_iter, tol, reg, batched=False)
     x = jnp.asarray(x)
-    return em_fit(key, x, jnp.asarray(weights, x.dtype), int(n_components), int(n_restarts), max_iter, tol, reg)
+    return fit_em_jit(key, x, jnp.asarray(weights, x.dtype), int(n_components), int(n_restarts), max_iter, tol, reg)
 
 
 def fit_em_batch(keys, x, n_components, *, weights=None, n_restarts=5, max_iter=200, tol=1e-6, reg=1e-6):
@@ -241,6 +241,6 @@ def fit_em_batch(keys, x, n_components, *, weights=None, n_restarts=5, max_iter=
         raise ValueError(f"need one key per data set: {x.shape[0]} data sets, keys of shape {keys.shape}")
     x = jnp.asarray(x)
     fit = functools.partial(
-        em_fit, n_components=int(n_components), n_restarts=int(n_restarts), max_iter=max_iter, tol=tol, reg=reg
+        fit_em_jit, n_components=int(n_components), n_restarts=int(n_restarts), max_iter=max_iter, tol=tol, reg=reg
     )
     return jax.vmap(fit)(keys, x, jnp.asarray(weights, x.dtype))

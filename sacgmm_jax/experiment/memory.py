@@ -15,8 +15,9 @@ import re
 import jax
 import numpy as np
 
-from sacgmm_jax import replay, trainer
-from sacgmm_jax.settings import RunSettings
+from sacgmm_jax.rl import replay
+from sacgmm_jax.refine import trainer
+from sacgmm_jax.refine.settings import RunSettings
 
 TEMP_BATCHES = 8          # update temporaries ~ this many float32 transition batches (activations, grads)
 BUDGET_FRACTION = 0.8     # leave room for XLA's own workspace and fragmentation

@@ -17,9 +17,10 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.base import MjxEnv, State
-from sacgmm_jax import adapt, agents, replay, sac
-from sacgmm_jax import skill as skill_lib
-from sacgmm_jax.settings import RunSettings
+from sacgmm_jax.refine import adapt, agents
+from sacgmm_jax.rl import replay, sac
+from sacgmm_jax.refine import skill_fit as skill_lib
+from sacgmm_jax.refine.settings import RunSettings
 
 
 # The metrics of a warm-up chunk (no updates); a training chunk adds the SAC update's.

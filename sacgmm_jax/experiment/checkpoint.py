@@ -12,7 +12,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from sacgmm_jax import distributed
+from sacgmm_jax.experiment import distributed
 
 
 def _flat(tree) -> dict:

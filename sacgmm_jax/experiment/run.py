@@ -16,8 +16,6 @@ each process runs this same loop, and process 0 writes the files.
 """
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import math
 import time
@@ -25,15 +23,13 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import yaml
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
-from envs import demos as demo_lib
-from sacgmm_jax import checkpoint, config as config_lib, distributed, trainer
-from sacgmm_jax import skill as skill_lib
+from sacgmm_jax.experiment import caches, checkpoint, config as config_lib, distributed
+from sacgmm_jax.refine import trainer
 
 
 class TrainingDiverged(RuntimeError):
@@ -51,37 +47,12 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def demo_cache_path(env, cfg: trainer.TrainConfig) -> Path:
-    """Where the demos of `env` are cached: keyed by the env config, the demo count and seed, and
-    the compiled MuJoCo model itself, so that an edited XML never reuses demos of the old one."""
-    env_desc = json.dumps(dataclasses.asdict(env.config), sort_keys=True, default=str)
-    model_hash = ""
-    if getattr(env, "mj_model", None) is not None:   # physics-free test envs have none
-        model = np.zeros(mujoco.mj_sizeModel(env.mj_model), np.uint8)
-        mujoco.mj_saveModel(env.mj_model, None, model)
-        model_hash = hashlib.sha256(model.tobytes()).hexdigest()
-    tag = hashlib.sha256(f"{cfg.env}|{env_desc}|{cfg.skill.n_demos}|{cfg.skill.demo_seed}|{model_hash}".encode())
-    return Path(cfg.cache_dir) / f"demos_{cfg.env}_{tag.hexdigest()[:16]}.npz"
-
-
-def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
-    """The env's scripted-expert demos, cached (demo_cache_path)."""
-    path = demo_cache_path(env, cfg)
-    if path.exists():
-        return demo_lib.load_demos(path)
-    demos = demo_lib.collect_demos(env, jax.random.key(cfg.skill.demo_seed), cfg.skill.n_demos)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with distributed.atomic_write(path) as f:
-        demo_lib.save_demos(f, demos)
-    return demos
-
-
 def prepare(cfg: trainer.TrainConfig, demos: dict | None = None) -> trainer.Program:
     """Env, demos, skill and the compiled program for `cfg`."""
     env = envs.make(cfg.env, **cfg.env_overrides())
     if demos is None:
-        demos = load_or_collect_demos(env, cfg)
-    skill = skill_lib.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
+        demos = caches.load_or_collect_demos(env, cfg)
+    skill = caches.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
     return trainer.build(cfg, env, skill)
 
 

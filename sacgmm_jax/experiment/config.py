@@ -139,3 +139,30 @@ def load_yaml(cfg, path: str | Path):
     if not isinstance(data, dict):
         raise ValueError(f"config file {str(path)!r} must hold a mapping, got {type(data).__name__}")
     return apply_overrides(cfg, flatten_mapping(data))
+
+
+# The repo's config layers (configs/envs/<env>.yaml, configs/agents/<agent>.yaml), found from
+# this file rather than the working directory, so the CLIs run from anywhere.
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def resolve(overrides: dict[str, Any], files: tuple[str | Path, ...] = ()):
+    """The one config story of train.py and sweep.py: `TrainConfig()`, then the env's and the
+    agent's YAML layer (env and agent as `overrides` name them, else the defaults), then
+    `files`, then `overrides` (dotted keys; strings from a command line or typed values)."""
+    import envs
+    from sacgmm_jax.refine.trainer import TrainConfig
+
+    if not CONFIGS.is_dir():
+        raise ValueError(f"config layers not found: {str(CONFIGS)!r} is not a directory")
+    cfg = TrainConfig()
+    env = overrides.get("env", cfg.env)
+    agent = overrides.get("agent", cfg.agent)
+    if env not in envs.names():
+        raise ValueError(f"unknown env {env!r}; valid envs: {envs.names()}")
+    for path in (CONFIGS / "envs" / f"{env}.yaml", CONFIGS / "agents" / f"{agent}.yaml"):
+        if path.exists():  # a test env has no layer
+            cfg = load_yaml(cfg, path)
+    for path in files:
+        cfg = load_yaml(cfg, path)
+    return apply_overrides(cfg, overrides)

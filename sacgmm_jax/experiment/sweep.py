@@ -32,8 +32,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
 
-from sacgmm_jax import config as config_lib
-from sacgmm_jax import distributed, memory, run as run_lib, settings as settings_lib, sweep, tables, trainer
+from sacgmm_jax.experiment import config as config_lib
+from sacgmm_jax.experiment import distributed, memory, run as run_lib, sweep_spec as sweep, tables
+from sacgmm_jax.refine import settings as settings_lib, trainer
 
 
 def _run_dir(out: Path, cell: sweep.Cell, r: sweep.Run) -> Path:

@@ -18,8 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from sacgmm_jax.settings import VMAPPED_KEYS
-from sacgmm_jax.sweep import config_value
+from sacgmm_jax.refine.settings import VMAPPED_KEYS
+from sacgmm_jax.experiment.sweep_spec import config_value
 
 MODELS = {"gmm": "GMM", "sac": "SAC", "resgmm": "Res-GMM", "sacgmm": "SAC-GMM"}
 ENVS = {"peg": "Peg Insertion", "lever": "Lever Sliding", "door": "Door Opening"}

@@ -17,8 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sacgmm_jax import gmr, seds
-from sacgmm_jax.gmm import Gmm
+from sacgmm_jax.skill import gmr, seds
+from sacgmm_jax.skill.gmm import Gmm
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,18 +8,14 @@ mixture, evaluated at the pose relative to the *observed* target.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from sacgmm_jax import distributed
-from sacgmm_jax import gmm as gmm_lib
-from sacgmm_jax import gmr, seds
+from sacgmm_jax.skill import gmm as gmm_lib
+from sacgmm_jax.skill import gmr, seds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,30 +90,3 @@ def condition(gmm: gmm_lib.Gmm) -> gmr.Conditional:
     d = gmm.means.shape[-1] // 2
     with jax.default_matmul_precision("highest"):
         return gmr.condition(gmm, tuple(range(d)), tuple(range(d, 2 * d)))
-
-
-def _digest(demos: dict, cfg: SkillConfig) -> str:
-    h = hashlib.sha256(json.dumps(dataclasses.asdict(cfg), sort_keys=True).encode())
-    for k in ("pose", "velocity", "length", "target"):
-        a = np.ascontiguousarray(demos[k])
-        h.update(k.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
-    return h.hexdigest()[:16]
-
-
-def fit_skill_cached(key: jax.Array, demos: dict, cfg: SkillConfig, cache_dir: str | Path | None) -> Skill:
-    """`fit_skill`, cached on disk by a hash of the demos and the config."""
-    if cache_dir is None:
-        return fit_skill(key, demos, cfg)[0]
-    path = Path(cache_dir) / f"skill_{_digest(demos, cfg)}.npz"
-    if path.exists():
-        with np.load(path) as f:
-            return Skill(
-                gmm=gmm_lib.Gmm(jnp.asarray(f["log_priors"]), jnp.asarray(f["means"]), jnp.asarray(f["chol"])),
-                goal_offset=jnp.asarray(f["goal_offset"]),
-            )
-    skill, _ = fit_skill(key, demos, cfg)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with distributed.atomic_write(path) as f:
-        np.savez(f, log_priors=np.asarray(skill.gmm.log_priors), means=np.asarray(skill.gmm.means),
-                 chol=np.asarray(skill.gmm.chol), goal_offset=np.asarray(skill.goal_offset))
-    return skill
