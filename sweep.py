@@ -8,7 +8,7 @@
 
 Writes per-run metrics under OUT/cells/, and OUT/table.md and OUT/curves.png (default OUT:
 results/<spec name>). Run the same command again to resume an interrupted sweep: finished runs
-are skipped. Axes, cells and memory splitting: sacgmm_jax/sweep.py and the README's "Sweeps".
+are skipped. Axes and cells: sacgmm_jax/experiment/sweep_spec.py; memory splitting: sacgmm_jax/experiment/memory.py.
 """
 from __future__ import annotations
 
@@ -65,12 +65,12 @@ def main(argv: list[str] | None = None) -> int:
         distributed.initialize_from_flags(args)
     except ValueError as e:
         parser.error(str(e))
-    from sacgmm_jax.experiment import sweep_spec as sweep, sweep as sweep_run
+    from sacgmm_jax.experiment import sweep, sweep_spec
 
     try:
-        spec = sweep.SweepSpec.load(args.spec, overrides)
+        spec = sweep_spec.SweepSpec.load(args.spec, overrides)
         out = args.out or f"results/{spec.name}"
-        result = sweep_run.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
+        result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
                                      only=only, compile_ahead=args.compile_ahead, reuse=args.reuse)
     except ValueError as e:
         parser.error(str(e))

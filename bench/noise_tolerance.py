@@ -35,7 +35,7 @@ def main() -> None:
                    help="a TrainConfig override, e.g. skill.n_components=5")
     p.add_argument("--json", default=None)
     args = p.parse_args()
-    cfg = trainer.TrainConfig(env=args.env, agent="gmm", sensor=False, noise=0.0)
+    cfg = trainer.TrainConfig(env=args.env, agent="gmm", sensor=False, noise=0.0, time_aware=False)
     cfg = config.apply_overrides(cfg, dict(kv.split("=", 1) for kv in args.set))
     program = run.prepare(cfg)
     keys = jax.random.split(jax.random.key(args.seed), args.episodes)

@@ -82,7 +82,8 @@ def main() -> None:
     p.add_argument("--json", default=None)
     args = p.parse_args()
     delta = adapt.DeltaConfig(stable=args.stable, adapt_attractor=args.stable)
-    cfg = trainer.TrainConfig(env=args.env, agent="sacgmm", sensor=False, noise=args.noise, delta=delta)
+    cfg = trainer.TrainConfig(env=args.env, agent="sacgmm", sensor=False, noise=args.noise, delta=delta,
+                              time_aware=False)
     program = run.prepare(cfg)
     key = jax.random.key(args.seed)
     rows = {"env": args.env, "stable": args.stable, "episodes": args.episodes, "noise": args.noise, "device": jax.devices()[0].device_kind}

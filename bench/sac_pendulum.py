@@ -43,7 +43,8 @@ def main():
     args = parser.parse_args()
 
     env = Pendulum()
-    config = sac.SacConfig()
+    # the SAC of the paper's code (the figures in BENCHMARKS.md were measured with it)
+    config = sac.SacConfig(latent_dim=50, init_alpha=1.0, ae_lr=3e-5, critic_layer_norm=False, normalize_state=False)
     loop = sac_loop.LoopConfig(buffer_capacity=args.steps, random_steps=1000)
     if (args.steps - loop.random_steps) % args.chunk:
         raise ValueError(f"steps - random_steps ({args.steps - loop.random_steps}) must be a multiple of chunk {args.chunk}")

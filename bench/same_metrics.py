@@ -122,6 +122,23 @@ def sweep(tmp: Path) -> dict:
             "runs": {str(m.parent.relative_to(d)): _records(m) for m in sorted(d.glob("cells/*/*/metrics.jsonl"))}}
 
 
+def _untimed_table(text: str) -> str:
+    """table.md without its wall-time figures (the header's total, the runs table's last two columns)."""
+    import re
+
+    text = re.sub(r"\d+ s of group wall time", "_ s of group wall time", text)
+    out, timed = [], False
+    for line in text.splitlines():
+        if line.startswith("|"):
+            timed = timed or "Group wall" in line
+            if timed:
+                line = "|".join(line.split("|")[:-3]) + "|"
+        else:
+            timed = False
+        out.append(line)
+    return "\n".join(out)
+
+
 def _diff(a, b, path: str = "") -> list[str]:
     """Where two JSON-like values differ (at most a few lines per top-level entry)."""
     if isinstance(a, dict) and isinstance(b, dict):
@@ -153,6 +170,8 @@ def main(argv=None) -> int:
                 (Path(args.write) / f"{check}.json").write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
                 continue
             ref = json.loads((REFERENCE / f"{check}.json").read_text())
+            if check == "sweep":
+                ref["table"], got["table"] = _untimed_table(ref["table"]), _untimed_table(got["table"])
             diffs = _diff(ref, json.loads(json.dumps(got)))
             n = len(ref) if check != "sweep" else len(ref["runs"]) + 1
             if diffs:

@@ -22,7 +22,7 @@ import numpy as np
 from jax.sharding import Mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sacgmm_jax.experiment import run as run_lib, sweep_spec as sweep, sweep as sweep_run  # noqa: E402
+from sacgmm_jax.experiment import config as config_lib, run as run_lib, sweep  # noqa: E402
 from sacgmm_jax.refine import settings as settings_lib  # noqa: E402
 
 
@@ -37,7 +37,7 @@ def main() -> None:
     p.add_argument("--no-sensor", action="store_true")
     p.add_argument("--json")
     args = p.parse_args()
-    cfg = sweep.resolve({"env": args.env, "agent": args.agent, "num_envs": args.num_envs, "window": args.window,
+    cfg = config_lib.resolve({"env": args.env, "agent": args.agent, "num_envs": args.num_envs, "window": args.window,
                          "updates_per_iteration": args.updates, "chunk_iterations": 1, "warmup": 0,
                          "buffer_capacity": 4096, "sensor": not args.no_sensor,
                          "sac.batch_size": 64, "sac.hidden": (64, 64)})
@@ -45,7 +45,7 @@ def main() -> None:
     mesh = Mesh(np.array(jax.devices()), ("runs",))
     rows = []
     for b in args.runs:
-        batched = sweep_run._Batched(program, mesh)
+        batched = sweep._Batched(program, mesh)
         cfgs = [dataclasses.replace(cfg, seed=i, noise=0.01 * (i % 2)) for i in range(b)]
         settings = batched.put(settings_lib.stack([settings_lib.RunSettings.from_config(c) for c in cfgs]))
         ts, _ = batched.start(batched.put(np.arange(b, dtype=np.int32)), settings)

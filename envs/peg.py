@@ -10,9 +10,8 @@ hole, one landing further out jams). Only explicit peg-board pairs collide (24 c
 
 Grasp model. The peg hangs from the gripper on a 6-DoF spring-damper mount at the grasp point
 (4000 N/m, 8 N m/rad, overdamped). This stands for the compliance of the gel pads and the
-grasp: loads on the peg displace and tilt it in the hand, and it springs back when unloaded. A pure friction
-grasp was tried first; MuJoCo's soft friction lets a squeezed peg creep by 0.02-1.6 mm/s under
-its own weight, so the tactile reference drifts and the peg slips out during long jams. If the
+grasp: loads on the peg displace and tilt it in the hand, and it springs back when unloaded (a
+friction grasp creeps under MuJoCo's soft friction: BENCHMARKS.md, "The peg's grasp"). If the
 load pushes the peg out of its nominal grasp by more than `lost_shift` or `lost_tilt` (where a
 real grasp would let go), the episode fails ("lost"). The velocity actuators cap the push at
 15 N, which deflects the mount ~4 mm, so a jam alone does not lose the peg.

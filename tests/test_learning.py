@@ -28,7 +28,7 @@ def _cfg(delta: adapt.DeltaConfig) -> trainer.TrainConfig:
     return trainer.TrainConfig(
         env="point", agent="sacgmm", num_envs=64, interactions=3072, episode_steps=128, image_size=32,
         eval_every=3072, eval_episodes=10, final_eval_episodes=200, checkpoint_every=10**6,
-        delta=delta, sac=base.sac, cache_dir="")
+        delta=delta, sac=base.sac, time_aware=False, cache_dir="")
 
 
 @pytest.mark.slow

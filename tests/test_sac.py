@@ -9,10 +9,13 @@ import pytest
 from scipy.stats import norm
 
 from envs.pendulum import Pendulum, angle_normalize
-from sacgmm_jax.rl import networks, replay, sac, single_env_loop as sac_loop
+from sacgmm_jax.rl import losses, networks, replay, sac, single_env_loop as sac_loop
 from sacgmm_jax._compat import enable_x64
 
-SMALL = sac.SacConfig(hidden=(64, 64), batch_size=32)
+# The SAC of the paper's code, which these tests were written against (sac.SacConfig's defaults
+# are the repo's agents').
+PAPER_SAC = dict(latent_dim=50, init_alpha=1.0, ae_lr=3e-5, critic_layer_norm=False, normalize_state=False)
+SMALL = sac.SacConfig(hidden=(64, 64), batch_size=32, **PAPER_SAC)
 STATE_SPEC = {"state": jax.ShapeDtypeStruct((3,), jnp.float32)}
 
 
@@ -70,7 +73,7 @@ def test_sample_is_in_range_and_consistent():
 def test_polyak_update():
     target = {"a": jnp.array([0.0, 2.0]), "b": {"c": jnp.array(4.0)}}
     online = {"a": jnp.array([1.0, 0.0]), "b": {"c": jnp.array(0.0)}}
-    new = sac.polyak(target, online, 0.25)
+    new = losses.polyak(target, online, 0.25)
     np.testing.assert_allclose(new["a"], [0.25, 1.5])
     np.testing.assert_allclose(new["b"]["c"], 3.0)
 
@@ -80,7 +83,7 @@ def test_td_target_terminated_vs_truncated():
     terminated = jnp.array([False, True, False])
     next_q = jnp.array([10.0, 10.0, 10.0])
     next_logp = jnp.array([-2.0, -2.0, -2.0])
-    y = sac.td_target(reward, terminated, next_q, next_logp, alpha=0.5, gamma=0.9)
+    y = losses.td_target(reward, terminated, next_q, next_logp, alpha=0.5, gamma=0.9)
     # Not done and truncated-only both bootstrap: 1 + 0.9 * (10 + 0.5 * 2) = 10.9; terminated: 1.
     np.testing.assert_allclose(y, [10.9, 1.0, 10.9], rtol=1e-6)
 
@@ -96,7 +99,7 @@ def test_alpha_loss_gradient_direction():
 @pytest.mark.parametrize("target_entropy,rises", [(5.0, True), (-50.0, False)])
 def test_update_moves_alpha_towards_target_entropy(target_entropy, rises):
     # A 1-D tanh-Gaussian has entropy below log 2 < 5 and far above -50.
-    config = sac.SacConfig(hidden=(16,), batch_size=16, target_entropy=target_entropy, alpha_lr=1e-2)
+    config = sac.SacConfig(hidden=(16,), batch_size=16, target_entropy=target_entropy, alpha_lr=1e-2, **PAPER_SAC)
     state = sac.init(jax.random.key(0), config, STATE_SPEC, 1)
     batch = random_transitions(jax.random.key(1), 16, STATE_SPEC, 1)
     step = jax.jit(sac.update)
@@ -175,7 +178,8 @@ def test_hparams_vmap_gives_different_agents(filled_buffer, train_steps):
 
 def test_image_update_runs_and_reconstruction_improves():
     spec = {"state": jax.ShapeDtypeStruct((3,), jnp.float32), "image": jax.ShapeDtypeStruct((2, 32, 32), jnp.float32)}
-    config = sac.SacConfig(hidden=(64, 64), batch_size=16, latent_dim=16, encoder_features=(16, 32, 64))
+    config = sac.SacConfig(hidden=(64, 64), batch_size=16, encoder_features=(16, 32, 64),
+                           **{**PAPER_SAC, "latent_dim": 16})
     # A larger autoencoder rate than the paper's 3e-5 so a few dozen steps show the trend.
     hp = sac.SacHparams.from_config(config, ae_lr=1e-3)
     state = sac.init(jax.random.key(0), config, spec, 4, hp)
@@ -205,7 +209,8 @@ def test_state_prediction_teaches_the_latent_where_the_blob_is():
     """With `state_prediction` > 0 the latent's linear head learns the state from the image (here
     the state is the blob's centre); at 0 (the paper's autoencoder) the head gets no gradient."""
     spec = {"state": jax.ShapeDtypeStruct((2,), jnp.float32), "image": jax.ShapeDtypeStruct((1, 16, 16), jnp.float32)}
-    config = sac.SacConfig(hidden=(32, 32), batch_size=64, latent_dim=8, encoder_features=(8, 16, 16))
+    config = sac.SacConfig(hidden=(32, 32), batch_size=64, encoder_features=(8, 16, 16),
+                           **{**PAPER_SAC, "latent_dim": 8})
     n = 64
     centres = jax.random.uniform(jax.random.key(2), (n, 2), minval=-0.6, maxval=0.6)
     grid = jnp.linspace(-1, 1, 16)
@@ -330,7 +335,7 @@ def test_pendulum_reset_range_and_truncation():
 def test_short_pendulum_run_beats_random_policy():
     env = Pendulum()
     loop = sac_loop.LoopConfig(buffer_capacity=5000, random_steps=1000)
-    config = sac.SacConfig()
+    config = sac.SacConfig(**PAPER_SAC)
     hp = sac.SacHparams.from_config(config, actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3)
     ls = sac_loop.init(jax.random.key(0), env, config, loop, hp)
     ls, warm = jax.jit(lambda s: sac_loop.run(s, env, loop, loop.random_steps, learn=False))(ls)

@@ -17,7 +17,7 @@ import envs
 import multiprocess
 import point_env
 from point_env import linear_skill
-from sacgmm_jax.experiment import memory, run as run_lib, sweep_spec as sweep, sweep as sweep_run
+from sacgmm_jax.experiment import memory, run as run_lib, sweep, sweep_spec
 from sacgmm_jax.refine import trainer
 
 TESTS = Path(__file__).resolve().parent
@@ -49,7 +49,7 @@ def point_prepare(calls=None):
 def run_point_sweep(spec: dict, out: str, **kw) -> dict:
     """Entry point for the sharded subprocesses."""
     with point_env.registered():
-        return sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), out, prepare=point_prepare(), progress=False, **kw)
+        return sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), out, prepare=point_prepare(), progress=False, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -62,16 +62,16 @@ def point():
 def swept(point, tmp_path_factory):
     """SPEC run with room for 2 runs at a time, interrupted in the sacgmm cell, then resumed."""
     out = tmp_path_factory.mktemp("sweep")
-    spec = sweep.SweepSpec.from_dict(SPEC)
-    cells = sweep.expand(spec)
+    spec = sweep_spec.SweepSpec.from_dict(SPEC)
+    cells = sweep_spec.expand(spec)
     need = memory.run_bytes(point_prepare()(cells[1].cfg))["total"]
     limit = str(int(2.5 * need / memory.BUDGET_FRACTION))
     calls_first, calls_resume, log = [], [], io.StringIO()
     with contextlib.redirect_stdout(log):
-        first = sweep_run.run_sweep(spec, out, prepare=point_prepare(calls_first), progress=False,
+        first = sweep.run_sweep(spec, out, prepare=point_prepare(calls_first), progress=False,
                                     memory_limit=limit, stop_after_chunks=2)
         gmm_mtimes = {p: p.stat().st_mtime_ns for p in (out / "cells" / cells[0].name).rglob("*.json*")}
-        resumed = sweep_run.run_sweep(spec, out, prepare=point_prepare(calls_resume), progress=False,
+        resumed = sweep.run_sweep(spec, out, prepare=point_prepare(calls_resume), progress=False,
                                       memory_limit=limit)
     return {"out": out, "cells": cells, "first": first, "resumed": resumed, "calls_first": calls_first,
             "calls_resume": calls_resume, "gmm_mtimes": gmm_mtimes, "log": log.getvalue()}
@@ -94,7 +94,7 @@ def assert_same_records(a: list[dict], b: list[dict]) -> None:
 
 
 def test_spec_splits_vmapped_and_compiled_axes(point):
-    cells = sweep.expand(sweep.SweepSpec.from_dict(SPEC))
+    cells = sweep_spec.expand(sweep_spec.SweepSpec.from_dict(SPEC))
     assert [c.name for c in cells] == ["agent-gmm", "agent-sacgmm", "agent-sac"]
     assert [r.name for r in cells[1].runs] == [
         "seed-0__noise-0.01__sac.actor_lr-0.0003__delta.mean_scale-0.01",
@@ -110,7 +110,7 @@ def test_spec_splits_vmapped_and_compiled_axes(point):
 def test_every_paper_spec_expands():
     for name, n_cells, n_runs in [("table1", 8, 40), ("table2", 14, 140), ("table3", 4, 20),
                                   ("door", 4, 20), ("tiny", 2, 8)]:
-        cells = sweep.expand(sweep.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml"))
+        cells = sweep_spec.expand(sweep_spec.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml"))
         assert (len(cells), sum(len(c.runs) for c in cells)) == (n_cells, n_runs), name
 
 
@@ -156,11 +156,11 @@ def test_cell_runs_on_its_ahead_compiled_programs(point, tmp_path, agent):
     from jax.sharding import Mesh
     import jax
 
-    cell = next(c for c in sweep.expand(sweep.SweepSpec.from_dict(SPEC)) if c.cfg.agent == agent)
-    batched = sweep_run._Batched(point_prepare()(cell.cfg), Mesh(np.array(jax.devices()), ("runs",)))
+    cell = next(c for c in sweep_spec.expand(sweep_spec.SweepSpec.from_dict(SPEC)) if c.cfg.agent == agent)
+    batched = sweep._Batched(point_prepare()(cell.cfg), Mesh(np.array(jax.devices()), ("runs",)))
     runs = list(cell.runs[:3])
     batched.compile_ahead(4)
-    assert sweep_run._run_group(batched, cell, runs, 4, tmp_path, lambda n: None, lambda: False)
+    assert sweep._run_group(batched, cell, runs, 4, tmp_path, lambda n: None, lambda: False)
     jitted = [batched.start, batched.chunk, batched.fold, *batched._evaluate.values()]
     assert [f.fn._cache_size() for f in jitted] == [0] * len(jitted)
     assert all(f.compiled for f in jitted if agent == "sacgmm" or f not in (batched.chunk, batched.fold))
@@ -173,12 +173,12 @@ def test_reuse_copies_runs_with_the_same_config_from_another_sweep(swept, tmp_pa
             "base": {**BASE, "demo_episodes": 2, "noise": 0.01, "sac.actor_lr": 3e-4, "delta.mean_scale": 0.01},
             "axes": {"agent": ["gmm", "sacgmm"], "seed": [0, 1]}}
     calls = []
-    result = sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), tmp_path, prepare=point_prepare(calls),
+    result = sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), tmp_path, prepare=point_prepare(calls),
                                  progress=False, reuse=[swept["out"]])
     assert calls == [] and result["skipped"] == 4
     source = {(r.values["agent"], r.values["seed"]): swept["out"] / "cells" / c.name / r.name
               for c in swept["cells"] for r in c.runs if r.cfg.noise == 0.01}
-    for cell in sweep.expand(sweep.SweepSpec.from_dict(spec)):
+    for cell in sweep_spec.expand(sweep_spec.SweepSpec.from_dict(spec)):
         for r in cell.runs:
             d = tmp_path / "cells" / cell.name / r.name
             src = source[(r.values["agent"], r.values["seed"])]
@@ -187,7 +187,7 @@ def test_reuse_copies_runs_with_the_same_config_from_another_sweep(swept, tmp_pa
             assert summary["reused_from"] == str(src) and summary["values"] == r.values
     assert "(n=2)" in (tmp_path / "table.md").read_text()
     with pytest.raises(ValueError, match="not a sweep output directory"):
-        sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), tmp_path / "other", prepare=point_prepare(),
+        sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), tmp_path / "other", prepare=point_prepare(),
                             progress=False, reuse=[tmp_path / "cells"])
 
 
@@ -202,7 +202,7 @@ def test_tiny_sweep_writes_its_table(swept):
 def test_changed_spec_in_same_out_dir_is_an_error(swept):
     spec = dict(SPEC, base={**BASE, "episode_steps": 20})
     with pytest.raises(ValueError, match="different config; the spec changed"):
-        sweep_run.run_sweep(sweep.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
+        sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
 
 
 def test_run_made_on_an_edited_scene_is_not_taken_for_done(swept, tmp_path, monkeypatch):
@@ -210,13 +210,13 @@ def test_run_made_on_an_edited_scene_is_not_taken_for_done(swept, tmp_path, monk
     shutil.copytree(swept["out"], out)
     summary = json.loads(next((out / "cells").glob("*/*/summary.json")).read_text())
     assert "model" in summary                   # None here: the point env has no MJCF
-    monkeypatch.setattr(sweep_run.envs, "model_digest", lambda name: "0123456789ab")
-    spec = sweep.SweepSpec.from_dict(SPEC)
+    monkeypatch.setattr(sweep.envs, "model_digest", lambda name: "0123456789ab")
+    spec = sweep_spec.SweepSpec.from_dict(SPEC)
     with pytest.raises(ValueError, match="another version of the 'point' scene"):
-        sweep_run.run_sweep(spec, out, prepare=point_prepare(), progress=False)
+        sweep.run_sweep(spec, out, prepare=point_prepare(), progress=False)
     # nor is it reused by another sweep
-    pending = [(c, list(c.runs)) for c in sweep.expand(spec)]
-    assert sweep_run._reuse([out], pending, tmp_path / "new", type(pending[0][0].cfg)) == pending
+    pending = [(c, list(c.runs)) for c in sweep_spec.expand(spec)]
+    assert sweep._reuse([out], pending, tmp_path / "new", type(pending[0][0].cfg)) == pending
 
 
 def test_model_digest_ignores_comments_and_layout(tmp_path, monkeypatch):
@@ -234,33 +234,33 @@ def test_model_digest_ignores_comments_and_layout(tmp_path, monkeypatch):
 
 def test_only_runs_the_selected_runs(point, tmp_path):
     calls = []
-    spec = sweep.SweepSpec.from_dict(SPEC)
-    result = sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+    spec = sweep_spec.SweepSpec.from_dict(SPEC)
+    result = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
                                  only={"agent": ["gmm"], "seed": [1]})
     assert [c.agent for c in calls] == ["gmm"] and result["runs"] == 2
     done = sorted(p.parent.name for p in (tmp_path / "cells").rglob("*/summary.json") if p.parent.parent.name != "cells")
-    assert done == sorted(r.name for r in sweep.expand(spec)[0].runs if r.values["seed"] == 1)
+    assert done == sorted(r.name for r in sweep_spec.expand(spec)[0].runs if r.values["seed"] == 1)
     assert "(n=2)" in (tmp_path / "table.md").read_text()
     # A key added to the config after a run finished takes its default there: the run stays done.
     cfg_file = next((tmp_path / "cells").rglob("*/config.yaml"))
     text = cfg_file.read_text()
     assert "\nfinal_eval_batch: 0\n" in text
     cfg_file.write_text(text.replace("\nfinal_eval_batch: 0\n", "\n"))
-    again = sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+    again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
                                 only={"agent": ["gmm"], "seed": [1]})
     assert again["skipped"] == 2 and len(calls) == 1
     cfg_file.write_text(text + "retired_key: 1\n")
     with pytest.raises(ValueError, match=r"config no longer loads: unknown config key\(s\) \['retired_key'\]"):
-        sweep_run.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"]})
-    cells = sweep.expand(spec)
+        sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"]})
+    cells = sweep_spec.expand(spec)
     for only, message in [({"env": ["point"]}, r"--only names 'env', not an axis of sweep 'point' nor a key one of its bundles sets; its axes"),
                           ({"setting": [0]}, r"cannot select on bundle axis 'setting'; select on a key it sets: \['noise'"),
                           ({"agent": ["ppo"]}, r"--only agent: value\(s\) \['ppo'\] not on the axis"),
                           ({"noise": [0.05]}, r"--only noise: value\(s\) \[0.05\] not on the axis; its values: \[0.01, 0.0\]")]:
         with pytest.raises(ValueError, match=message):
-            sweep.select(spec, cells, only)
+            sweep_spec.select(spec, cells, only)
     # A key a bundle sets selects like an axis (Table III's agent, inside its model bundle).
-    picked = sweep.select(spec, cells, {"noise": [0.0], "agent": ["sac"]})
+    picked = sweep_spec.select(spec, cells, {"noise": [0.0], "agent": ["sac"]})
     assert sorted(r.values["seed"] for r in picked) == [0, 1]
     assert all(r.cfg.noise == 0.0 and r.cfg.sac.actor_lr == 1e-3 and r.cfg.agent == "sac" for r in picked)
 
@@ -310,15 +310,15 @@ def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path, processes):
 def test_bad_specs_give_clear_errors(change, message):
     data = {"name": "bad", "axes": {"seed": [0]}, **change}
     with pytest.raises(ValueError, match=message):
-        sweep.expand(sweep.SweepSpec.from_dict(data))
+        sweep_spec.expand(sweep_spec.SweepSpec.from_dict(data))
 
 
 def test_bad_spec_files(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
-        sweep.SweepSpec.load(tmp_path / "none.yaml")
+        sweep_spec.SweepSpec.load(tmp_path / "none.yaml")
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
     with pytest.raises(ValueError, match="must hold a mapping"):
-        sweep.SweepSpec.load(tmp_path / "list.yaml")
+        sweep_spec.SweepSpec.load(tmp_path / "list.yaml")
 
 
 def test_group_size_and_memory_limits():
@@ -337,8 +337,8 @@ def test_group_size_and_memory_limits():
 def test_paper_layouts_render(name, tmp_path):
     from sacgmm_jax.experiment import tables
 
-    spec = sweep.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml")
-    cells = sweep.expand(spec)
+    spec = sweep_spec.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml")
+    cells = sweep_spec.expand(spec)
     rng = np.random.default_rng(0)
     runs = [{"cell": c.name, "run": r.name, "cfg": r.cfg, "curve": [(512, rng.uniform()), (1024, rng.uniform())],
              "summary": {"final": {"success": 0.5}, "values": r.values, "base_gmm": {"success": 0.2}}}

@@ -11,14 +11,15 @@ from sacgmm_jax.experiment import run as run_lib
 from sacgmm_jax.rl import sac
 from sacgmm_jax.refine import trainer
 
-TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4))
+TINY_SAC = sac.SacConfig(batch_size=8, latent_dim=4, hidden=(16, 16), encoder_features=(4, 4, 4), init_alpha=1.0,
+                         ae_lr=3e-5, critic_layer_norm=False, normalize_state=False)
 
 
 def tiny_cfg(env, agent, **kw):
     base = dict(env=env, agent=agent, num_envs=2, interactions=8, window=4, updates_per_iteration=1,
                 warmup=0, buffer_capacity=256, chunk_iterations=1, eval_every=4, eval_episodes=2,
                 final_eval_episodes=2, checkpoint_every=2, episode_steps=12, image_size=16,
-                demo_episodes=2, sac=TINY_SAC, cache_dir="")
+                demo_episodes=2, sac=TINY_SAC, time_aware=False, cache_dir="")
     base.update(kw)
     return trainer.TrainConfig(**base)
 

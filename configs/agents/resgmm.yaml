@@ -7,5 +7,3 @@ checkpoint_every: 8192
 # 0.3, not the original code's 0.1: 0.1 helps the lever (no unlearning) but cannot correct the
 # peg's 1 cm error (BENCHMARKS.md, "Res-GMM's residual scale").
 residual_scale: 0.3
-# The episode clock in the SAC state, the time limit terminal (TrainConfig.time_aware).
-time_aware: true

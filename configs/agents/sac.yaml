@@ -6,5 +6,3 @@ updates_per_iteration: 8
 eval_every: 2048
 checkpoint_every: 8192
 demo_episodes: 20
-# The episode clock in the SAC state, the time limit terminal (TrainConfig.time_aware).
-time_aware: true

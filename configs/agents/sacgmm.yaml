@@ -12,13 +12,9 @@ delta:
   prior_scale: 0.1
   mean_scale: 0.01
   cov_scale: 0.1
-  # Beyond the paper (BENCHMARKS.md, "SAC-GMM on the lever"): a 3-D shift shared by all
-  # components' positions (moves the attractor), and the stable mode, which applies the change
-  # to the SEDS parameters (gating and attractor) so the adapted system stays provably stable
-  # (adapt.py). On the lever at 4096 decisions this beat the GMM on 2 of 3 seeds, the free
-  # mode with the shift on 1 of 2, the paper's action (both false) on none.
+  # Beyond the paper: a 3-D shift shared by all components' positions (moves the attractor),
+  # and the stable mode, which changes the SEDS parameters so the adapted system stays provably
+  # stable (adapt.py); why: BENCHMARKS.md, "SAC-GMM's action space".
   adapt_attractor: true
   attractor_scale: 0.02
   stable: true
-# The episode clock in the SAC state, the time limit terminal (TrainConfig.time_aware).
-time_aware: true

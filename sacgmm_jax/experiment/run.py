@@ -1,4 +1,7 @@
-"""The host side of a training run: set-up, the chunk loop, evaluation, checkpoints, outputs.
+"""The host side of training: set-up, the one host loop (`train_loop`), evaluation, outputs.
+
+`train_loop` drives one run (`SingleRun`) or a sweep's vmapped group (sweep.py) through the
+same cadence: chunk -> records -> evaluation -> NaN check.
 
 `run(cfg, out_dir)` writes into out_dir:
   config.yaml      the full config of the run
@@ -20,6 +23,7 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -89,10 +93,6 @@ def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:
             "return": float(ret.mean())}
 
 
-def _finite(metrics: dict) -> list[str]:
-    return [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
-
-
 def _plot(records: list[dict], path: Path, title: str) -> None:
     import matplotlib
 
@@ -150,6 +150,83 @@ def _sharded(program: trainer.Program, ts: trainer.TrainState, n_devices: int):
     return ts, jax.jit(program.chunk, in_shardings=(layout, rep), out_shardings=(layout, rep))
 
 
+class SingleRun:
+    """One run as the group `train_loop` drives: the chunk on the env mesh, host values of
+    length 1."""
+
+    n = 1
+
+    def __init__(self, program: trainer.Program, chunk, k_eval: jax.Array):
+        self.program, self._chunk, self._k_eval = program, chunk, k_eval
+
+    def chunk(self, ts, learn: bool):
+        ts, metrics = self._chunk(ts, learn)
+        return ts, {k: np.asarray(v)[None] for k, v in jax.device_get(metrics).items()}
+
+    def counts(self, ts) -> dict[str, np.ndarray]:
+        return {k: np.array([int(getattr(ts, k))]) for k in COUNTS}
+
+    def eval_key(self, decisions: int) -> jax.Array:
+        return jax.random.fold_in(self._k_eval, decisions)
+
+    def evaluate(self, ts, key, episodes: int, base: bool = False, batch: int | None = None) -> list[dict]:
+        return [_evaluate(self.program, ts.agent, key, episodes, base=base, batch=batch)]
+
+
+COUNTS = ("decisions", "env_steps", "episodes", "successes")
+
+
+def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[[int, dict], None],
+               after_chunk: Callable[[object, int, int], bool] | None = None,
+               on_diverged: Callable[[int, str], None] | None = None) -> tuple[object, list[str | None], bool]:
+    """The host loop of one run or of a sweep's vmapped group: chunk -> records -> evaluation ->
+    NaN check, until `cfg.interactions` decisions.
+
+    group: `SingleRun`, or a sweep's group (sweep._Batched): n runs; chunk(ts, learn) -> (ts,
+    host metrics (n,) each); counts(ts) -> host COUNTS (n,) each; eval_key(decisions);
+    evaluate(ts, key, episodes) -> n records. log(i, record) gets run i's records until it
+    diverges; on_diverged(i, message) is told when it does (a single run raises there, before
+    its state moves on). after_chunk(ts, before, now) -> True stops the loop early.
+    Returns (ts, why each run diverged or None, stopped early).
+    """
+    diverged: list[str | None] = [None] * group.n
+    counts = group.counts(ts)
+    decisions, steps_before = int(counts["decisions"][0]), counts["env_steps"]
+    while learns and decisions < cfg.interactions:
+        before = decisions
+        learn = before >= cfg.warmup
+        t_chunk = time.perf_counter()
+        new_ts, metrics = group.chunk(ts, learn)
+        metrics = {k: v for k, v in metrics.items() if learn or k in trainer.COLLECT_METRICS}
+        counts = group.counts(new_ts)
+        chunk_s = time.perf_counter() - t_chunk
+        for i in range(group.n):
+            bad = [k for k, v in metrics.items() if not np.isfinite(v[i])]
+            if bad and diverged[i] is None:
+                diverged[i] = (f"{', '.join(bad)} became NaN/inf in the chunk after decision {before} "
+                               f"(env step {int(steps_before[i])})")
+                if on_diverged is not None:
+                    on_diverged(i, diverged[i])
+        ts, decisions = new_ts, int(counts["decisions"][0])
+        for i in range(group.n):
+            if diverged[i] is None:
+                log(i, {"kind": "train", "decisions": decisions, "env_steps": int(counts["env_steps"][i]),
+                        "episodes": int(counts["episodes"][i]),
+                        "train_success": int(counts["successes"][i]) / max(int(counts["episodes"][i]), 1),
+                        "chunk_s": chunk_s,
+                        "env_steps_per_s": (int(counts["env_steps"][i]) - int(steps_before[i])) / chunk_s,
+                        **{k: float(v[i]) for k, v in metrics.items()}})
+        if decisions // cfg.eval_every > before // cfg.eval_every or decisions >= cfg.interactions:
+            ev = group.evaluate(ts, group.eval_key(decisions), cfg.eval_episodes)
+            for i in range(group.n):
+                if diverged[i] is None:
+                    log(i, {"kind": "eval", "decisions": decisions, "env_steps": int(counts["env_steps"][i]), **ev[i]})
+        steps_before = counts["env_steps"]
+        if after_chunk is not None and after_chunk(ts, before, decisions):
+            return ts, diverged, True
+    return ts, diverged, False
+
+
 def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
         program: trainer.Program | None = None, stop_after_chunks: int | None = None,
         devices: int | None = None) -> dict:
@@ -194,7 +271,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     if main:
         metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
 
-    def log(record: dict) -> None:
+    def log(_: int, record: dict) -> None:
         records.append(record)
         if main:
             with metrics_path.open("a") as f:
@@ -207,39 +284,24 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         bar = tqdm(total=cfg.interactions, initial=int(ts.decisions), unit="dec", dynamic_ncols=True,
                    desc=f"{cfg.agent}/{cfg.env}")
     chunks = 0
-    last_eval = next((r["success"] for r in reversed(records) if r["kind"] in ("eval", "baseline")), 0.0)
-    while program.spec.learns and int(ts.decisions) < cfg.interactions:
-        before, ts_env_steps_before = int(ts.decisions), int(ts.env_steps)
-        learn = before >= cfg.warmup
-        t_chunk = time.perf_counter()
-        new_ts, metrics = chunk(ts, learn)
-        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()
-                   if learn or k in trainer.COLLECT_METRICS}
-        chunk_s = time.perf_counter() - t_chunk
-        bad = _finite(metrics)
-        if bad:
-            raise TrainingDiverged(
-                f"{', '.join(bad)} became NaN/inf in the chunk after decision {before} "
-                f"(env step {int(ts.env_steps)}); stopped, the last good checkpoint is kept in {out / 'checkpoints'}"
-            )
-        ts = new_ts
-        now = int(ts.decisions)
-        log({"kind": "train", "decisions": now, "env_steps": int(ts.env_steps), "episodes": int(ts.episodes),
-             "train_success": int(ts.successes) / max(int(ts.episodes), 1), "chunk_s": chunk_s,
-             "env_steps_per_s": (int(ts.env_steps) - int(ts_env_steps_before)) / chunk_s, **metrics})
-        if now // cfg.eval_every > before // cfg.eval_every or now >= cfg.interactions:
-            ev = _evaluate(program, ts.agent, jax.random.fold_in(k_eval, now), cfg.eval_episodes)
-            log({"kind": "eval", "decisions": now, "env_steps": int(ts.env_steps), **ev})
-            last_eval = ev["success"]
+
+    def after_chunk(ts, before: int, now: int) -> bool:
+        nonlocal chunks
         if now // cfg.checkpoint_every > before // cfg.checkpoint_every or now >= cfg.interactions:
             checkpoint.save(mngr, now, ts)
         if bar is not None:
+            last_eval = next((r["success"] for r in reversed(records) if r["kind"] in ("eval", "baseline")), 0.0)
             bar.update(now - before)
             bar.set_postfix(success=f"{last_eval:.2f}", train_succ=f"{records[-1].get('train_success', 0):.2f}",
                             sps=f"{records[-1].get('env_steps_per_s', 0):.0f}")
         chunks += 1
-        if stop_after_chunks is not None and chunks >= stop_after_chunks:
-            break
+        return stop_after_chunks is not None and chunks >= stop_after_chunks
+
+    def diverged(_: int, message: str) -> None:
+        raise TrainingDiverged(f"{message}; stopped, the last good checkpoint is kept in {out / 'checkpoints'}")
+
+    ts, _, _ = train_loop(SingleRun(program, chunk, k_eval), ts, cfg, program.spec.learns, log,
+                          after_chunk, diverged)
     if bar is not None:
         bar.close()
     if stop_after_chunks is not None and int(ts.decisions) < cfg.interactions:
@@ -255,7 +317,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]), "env_devices": n_devices,
         "processes": jax.process_count(),
     }
-    log({"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
+    log(0, {"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
     if main:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         _plot(records, out / "success.png", f"{cfg.agent} on {cfg.env} (noise {cfg.noise} m)")

@@ -1,8 +1,8 @@
 """Running a sweep: one compile per cell, the cell's runs vmapped and sharded over devices.
 
-The host loop is run.py's, over a batch of runs: the same keys from each run's seed, the same
-chunks, evaluations and records, so a run inside a sweep writes what `train.py` would write for
-it alone (to float tolerance). The run axis is sharded over all devices with a `Mesh` and a
+The host loop is run.py's `train_loop`, driving a batch of runs: the same keys from each run's
+seed, the same chunks, evaluations and records, so a run inside a sweep writes what `train.py`
+would write for it alone (to float tolerance). The run axis is sharded over all devices with a `Mesh` and a
 `NamedSharding` (padded to a multiple of the device count); a cell too big for device memory
 runs in groups that fit (memory.py).
 
@@ -33,11 +33,11 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 import envs
 
 from sacgmm_jax.experiment import config as config_lib
-from sacgmm_jax.experiment import distributed, memory, run as run_lib, sweep_spec as sweep, tables
+from sacgmm_jax.experiment import distributed, memory, run as run_lib, sweep_spec, tables
 from sacgmm_jax.refine import settings as settings_lib, trainer
 
 
-def _run_dir(out: Path, cell: sweep.Cell, r: sweep.Run) -> Path:
+def _run_dir(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> Path:
     return out / "cells" / cell.name / r.name
 
 
@@ -56,7 +56,7 @@ def _same_model(d: Path, env: str) -> bool:
     return "model" not in summary or summary["model"] == envs.model_digest(env)
 
 
-def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
+def _is_done(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> bool:
     d = _run_dir(out, cell, r)
     if not (d / "summary.json").exists():
         return False
@@ -69,8 +69,8 @@ def _is_done(out: Path, cell: sweep.Cell, r: sweep.Run) -> bool:
     return True
 
 
-def _reuse(sources: list[str | Path], pending: list[tuple[sweep.Cell, list[sweep.Run]]], out: Path,
-           cfg_type) -> list[tuple[sweep.Cell, list[sweep.Run]]]:
+def _reuse(sources: list[str | Path], pending: list[tuple[sweep_spec.Cell, list[sweep_spec.Run]]], out: Path,
+           cfg_type) -> list[tuple[sweep_spec.Cell, list[sweep_spec.Run]]]:
     """Copy into `out` the finished runs of other sweeps' output directories whose config equals a
     pending run's (the paper's tables share runs: Table I's are Table II's noise-on, sensor-on
     runs); returns what is still pending."""
@@ -205,7 +205,28 @@ class _Batched:
         return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
 
 
-def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size: int, out: Path,
+class _Group:
+    """The runs of one group as the host loop (run.train_loop) drives them; padding runs are
+    computed but never reported."""
+
+    def __init__(self, batched: _Batched, n: int, keys: dict):
+        self.batched, self.n, self.keys = batched, n, keys
+
+    def chunk(self, ts, learn: bool):
+        ts, metrics = self.batched.chunk(ts, learn)
+        return ts, distributed.fetch(metrics)
+
+    def counts(self, ts) -> dict[str, np.ndarray]:
+        return distributed.fetch({k: getattr(ts, k) for k in run_lib.COUNTS})
+
+    def eval_key(self, decisions: int):
+        return self.batched.fold(self.keys["eval"], decisions)
+
+    def evaluate(self, ts, key, episodes: int, base: bool = False, batch: int | None = None) -> list[dict]:
+        return self.batched.evaluate(ts.agent, key, episodes, ts.settings, base=base, batch=batch)
+
+
+def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.Run], size: int, out: Path,
                tick: Callable[[int], None], stop: Callable[[], bool]) -> bool:
     """Train `runs` (padded to `size` with copies of the last) as one vmapped batch and write their
     outputs; False if `stop()` ended it early (nothing written)."""
@@ -218,49 +239,23 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
     # From here on the settings are read from ts.settings: the chunks donate ts, and jit may hand
     # the input arrays back as ts.settings, so `settings` itself can be gone.
     del settings
+    group = _Group(batched, len(runs), keys)
     records: list[list[dict]] = [[] for _ in runs]
-    diverged: list[str | None] = [None] * len(runs)
+    base = group.evaluate(ts, keys["base"], cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
+    for i in range(len(runs)):
+        records[i].append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base[i]})
 
-    def log(per_run: list[dict]) -> None:
-        for i, rec in enumerate(per_run[:len(runs)]):
-            if diverged[i] is None:
-                records[i].append(rec)
+    def after_chunk(_, before: int, now: int) -> bool:
+        tick((now - before) * len(runs))
+        return stop()
 
-    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, base=True,
-                            batch=cfg.final_batch)
-    log([{"kind": "baseline", "decisions": 0, "env_steps": 0, **b} for b in base])
-    decisions, steps_before = 0, np.zeros(size, np.int64)
-    while program.spec.learns and decisions < cfg.interactions:
-        before = decisions
-        learn = before >= cfg.warmup
-        t_chunk = time.perf_counter()
-        ts, metrics = batched.chunk(ts, learn)
-        metrics = {k: v for k, v in distributed.fetch(metrics).items() if learn or k in trainer.COLLECT_METRICS}
-        counts = distributed.fetch({"decisions": ts.decisions, "env_steps": ts.env_steps, "episodes": ts.episodes,
-                         "successes": ts.successes})
-        chunk_s = time.perf_counter() - t_chunk
-        decisions = int(counts["decisions"][0])
-        for i in range(len(runs)):
-            bad = [k for k, v in metrics.items() if not np.isfinite(v[i])]
-            if bad and diverged[i] is None:
-                diverged[i] = (f"{', '.join(bad)} became NaN/inf in the chunk after decision {before} "
-                               f"(env step {int(steps_before[i])})")
-        log([{"kind": "train", "decisions": decisions, "env_steps": int(counts["env_steps"][i]),
-              "episodes": int(counts["episodes"][i]),
-              "train_success": int(counts["successes"][i]) / max(int(counts["episodes"][i]), 1),
-              "chunk_s": chunk_s,
-              "env_steps_per_s": (int(counts["env_steps"][i]) - int(steps_before[i])) / chunk_s,
-              **{k: float(v[i]) for k, v in metrics.items()}} for i in range(len(runs))])
-        if decisions // cfg.eval_every > before // cfg.eval_every or decisions >= cfg.interactions:
-            ev = batched.evaluate(ts.agent, batched.fold(keys["eval"], decisions), cfg.eval_episodes, ts.settings)
-            log([{"kind": "eval", "decisions": decisions, "env_steps": int(counts["env_steps"][i]), **e}
-                 for i, e in enumerate(ev)])
-        steps_before = counts["env_steps"]
-        tick((decisions - before) * len(runs))
-        if stop():
-            return False
-    final = batched.evaluate(ts.agent, keys["final"], cfg.final_eval_episodes, ts.settings,
-                             base=not program.spec.learns, batch=cfg.final_batch)
+    ts, diverged, stopped = run_lib.train_loop(group, ts, cfg, program.spec.learns,
+                                               lambda i, record: records[i].append(record), after_chunk)
+    if stopped:
+        return False
+    decisions = int(distributed.fetch(ts.decisions)[0])
+    final = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=not program.spec.learns,
+                           batch=cfg.final_batch)
     env_steps = distributed.fetch(ts.env_steps)
     wall_s = time.perf_counter() - t_start
     if distributed.is_main():
@@ -272,7 +267,7 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
     return True
 
 
-def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: dict, decisions: int,
+def _write_run(d: Path, r: sweep_spec.Run, records: list[dict], final: dict, base: dict, decisions: int,
                env_steps: int, wall_s: float, build_s: float, diverged: str | None, group: str,
                group_runs: int) -> None:
     cfg = r.cfg
@@ -297,7 +292,7 @@ def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: di
         f.write(json.dumps(summary, indent=2))
 
 
-def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
+def _write_cell_summary(out: Path, cell: sweep_spec.Cell) -> None:
     rows = []
     for r in cell.runs:
         p = _run_dir(out, cell, r) / "summary.json"
@@ -314,14 +309,14 @@ def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
     (d / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
-def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
+def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
               progress: bool = True, memory_limit: str | None = None,
               stop_after_chunks: int | None = None, only: dict[str, list] | None = None,
               compile_ahead: bool = True, reuse: list[str | Path] = ()) -> dict:
     """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
 
     prepare(cfg) -> trainer.Program builds a cell's program (default run.prepare: env, demos,
-    skill). only (axis -> values, see sweep.select) runs just the matching runs, to split a
+    skill). only (axis -> values, see sweep_spec.select) runs just the matching runs, to split a
     sweep over several calls or machines; the table still shows every finished run.
     stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group counting as
     one (to test resuming). compile_ahead: compile each cell's programs for its group size while
@@ -332,8 +327,8 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
     """
     prepare = prepare or run_lib.prepare
     out = Path(out_dir)
-    cells = sweep.expand(spec)
-    selected = sweep.select(spec, cells, only or {})
+    cells = sweep_spec.expand(spec)
+    selected = sweep_spec.select(spec, cells, only or {})
     chosen = {id(r) for r in selected}   # the same Run objects as in cells; no deep config compares
     if distributed.is_main():
         out.mkdir(parents=True, exist_ok=True)
@@ -366,7 +361,7 @@ def run_sweep(spec: sweep.SweepSpec, out_dir: str | Path, *, prepare: Callable |
         return stop_after_chunks is not None and chunks["n"] >= stop_after_chunks
 
     t0, stopped = time.perf_counter(), False
-    def build(cell: sweep.Cell, runs: list[sweep.Run]):
+    def build(cell: sweep_spec.Cell, runs: list[sweep_spec.Run]):
         t_build = time.perf_counter()
         batched = _Batched(prepare(cell.cfg), mesh)
         need = memory.run_bytes(batched.program)

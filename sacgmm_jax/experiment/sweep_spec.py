@@ -15,8 +15,8 @@ A spec (YAML in configs/sweeps/) names config keys to vary:
     exclude:                      # drop the runs that match every key of an entry
       - {agent: gmm, sensor: true}
 
-Each run's config is `TrainConfig()`, then configs/envs/<env>.yaml, configs/agents/<agent>.yaml
-(as in train.py), then `base`, then the run's axis values. Keys in `settings.VMAPPED_KEYS`
+Each run's config is `config.resolve` of `base` and the run's axis values: the layers of train.py
+(`TrainConfig()`, configs/envs/<env>.yaml, configs/agents/<agent>.yaml), then those keys. Keys in `settings.VMAPPED_KEYS`
 (seed, noise, SAC hparams, delta scales) change only array values; every other key (env, agent,
 sensor, window, skill.n_components, network sizes, ...) changes shapes or code. Runs whose
 configs agree on every non-vmapped key form one *cell*: one compile, all its runs in one

@@ -60,7 +60,7 @@ def check_demos(demos: dict, dim: int = 3) -> None:
 
 
 def fit_skill(key: jax.Array, demos: dict, cfg: SkillConfig) -> tuple[Skill, seds.SedsInfo]:
-    """Fit the skill to env demos (as from `envs.demos.collect_demos`)."""
+    """Fit the skill to env demos (as from `envs.expert_demos.collect_demos`)."""
     check_demos(demos)
     pose = np.asarray(demos["pose"], np.float64)
     vel = np.asarray(demos["velocity"], np.float64)

@@ -3,13 +3,17 @@
 One *iteration* is one decision of every env (SAC acts; for sacgmm the adapted GMM's GMR
 velocity drives a `window`-step `lax.scan` of `env.step`), the transitions go into the replay
 buffer, done envs reset, and `updates_per_iteration` gradient steps follow. A *chunk* is a
-`lax.scan` of iterations, compiled once; the host loop (`train.py`) only moves chunks, for
-logging, evaluation and checkpoints. Everything is a pure function of a `TrainState`, so a
-run is reproducible from its seed and a chunk can be vmapped over seeds.
+`lax.scan` of iterations, compiled once; the host loop (`experiment/run.py:train_loop`) only
+moves chunks, for logging, evaluation and checkpoints. Everything is a pure function of a
+`TrainState`, so a run is reproducible from its seed and a chunk can be vmapped over seeds.
+
+Each piece (`init`, `iteration`, `chunk`, `evaluate`, `add_demos`) is a module-level function of
+a `Setup` (config, env, agent, skill); `build` binds them to one and jits them into a `Program`.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -20,6 +24,7 @@ from envs.base import MjxEnv, State
 from sacgmm_jax.refine import adapt, agents
 from sacgmm_jax.rl import replay, sac
 from sacgmm_jax.refine import skill_fit as skill_lib
+from sacgmm_jax.skill import gmr
 from sacgmm_jax.refine.settings import RunSettings
 
 
@@ -45,10 +50,9 @@ class TrainConfig:
     eval_every: int = 512          # decisions between evaluations
     eval_episodes: int = 10
     final_eval_episodes: int = 100
-    # Episodes per compiled call of the final and base-GMM evaluations; 0 = eval_episodes. On a
-    # GPU an episode batch costs about the same at 10 or 100 envs (step latency, not throughput),
-    # so the paper's sweep specs evaluate their 100 final episodes in one call; keep it low on
-    # the CPU, where XLA deadlocks at >= 512 envs (runs x batch in a sweep).
+    # Episodes per compiled call of the final and base-GMM evaluations; 0 = eval_episodes. High
+    # on a GPU, where a batch costs its step latency; low on the CPU, where XLA deadlocks on
+    # large batches (BENCHMARKS.md, "Evaluation batches").
     final_eval_batch: int = 0
     checkpoint_every: int = 2048   # decisions between checkpoints
     residual_scale: float = 0.3    # resgmm: residual = scale * max_speed * action
@@ -61,21 +65,10 @@ class TrainConfig:
     image_size: int = 64
     camera_fovy: float = 0.0       # lever / door: the sensor camera's vertical field of view (deg); 0: the MJCF's
     # The fraction of the episode left in the SAC state, and the time limit treated as terminal
-    # (Pardo et al., "Time Limits in Reinforcement Learning", 2018). Without it the critic sees no
-    # clock, bootstraps through the limit and values a state by whether it would *ever* succeed:
-    # Q ran to ~90 at 40-50% success on the lever and peg, leaving almost no advantage between
-    # a correction that succeeds now and one that never does within the episode. Off here (the
-    # paper's state), on in configs/agents/*.yaml (BENCHMARKS.md, "Time-aware critic").
-    time_aware: bool = False
-    # The same SAC for every agent. Departures from the paper's settings, measured on the lever
-    # (notes in BENCHMARKS.md): a standardised state vector (poses in metres vary by ~1 cm where
-    # it matters; unscaled, the learned policy ignored them and played one constant action), a
-    # LayerNorm critic (plain critics ran to Q ~ 7x the largest possible return with sparse
-    # reward), init_alpha 0.1 (from 1.0 the entropy bonus of a 39-D action outweighed the reward
-    # for the whole budget), and an autoencoder rate of 1e-3 as in RAE (at the paper's 3e-5 the
-    # reconstruction had not started to fall after 1024 updates).
-    sac: sac.SacConfig = sac.SacConfig(latent_dim=16, batch_size=256, init_alpha=0.1, ae_lr=1e-3,
-                                       critic_layer_norm=True, normalize_state=True)
+    # (Pardo et al., 2018): without a clock the critic values a state by whether it would *ever*
+    # succeed (BENCHMARKS.md, "Time-aware critic"). False is the paper's state.
+    time_aware: bool = True
+    sac: sac.SacConfig = sac.SacConfig()   # the same SAC for every agent
     delta: adapt.DeltaConfig = adapt.DeltaConfig()
     skill: skill_lib.SkillConfig = skill_lib.SkillConfig()
     cache_dir: str = "runs/cache"
@@ -148,6 +141,30 @@ class Program:
     add_demos: callable | None
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class Setup:
+    """What every piece of the program reads: the config, the env, the agent, the fitted skill
+    and the base skill's GMR conditioning (computed once)."""
+
+    cfg: TrainConfig
+    env: MjxEnv
+    spec: agents.AgentSpec
+    skill: skill_lib.Skill
+    base_cond: gmr.Conditional
+    with_image: bool
+    cpu_unroll: bool   # unroll the scans that hold a strided-conv encoder (XLA:CPU runs them slowly in a loop)
+
+
+def make_setup(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Setup:
+    spec = agents.make_spec(cfg.agent, cfg.window, cfg.delta, cfg.residual_scale,
+                            skill.gmm.n_components, skill.dim)
+    with_image = cfg.sensor
+    # XLA:CPU runs convolutions inside a scan slowly (BENCHMARKS.md, "Convolutions inside a scan
+    # on the CPU"); the default patch encoder is matrix products only.
+    cpu_unroll = with_image and not cfg.sac.encoder_patches and jax.default_backend() == "cpu"
+    return Setup(cfg, env, spec, skill, skill_lib.condition(skill.gmm), with_image, cpu_unroll)
+
+
 def _reset(env: MjxEnv, key: jax.Array, settings: RunSettings | None) -> State:
     return env.reset(key, target_noise=None if settings is None else settings.noise)
 
@@ -157,161 +174,168 @@ def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array, sett
     return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, state)
 
 
+def observe(su: Setup, s: State) -> dict:
+    """What SAC sees of one env state."""
+    return agents.sac_obs(su.env, s, su.with_image, su.cfg.time_aware)
+
+
+def obs_spec(su: Setup) -> dict:
+    s = jax.eval_shape(su.env.reset, jax.random.key(0))
+    return jax.eval_shape(lambda x: observe(su, x), s)
+
+
+def act(su: Setup, agent_state, obs, key, deterministic):
+    if not su.spec.learns:
+        return jnp.zeros(obs["state"].shape[:-1] + (1,))
+    return sac.act(agent_state, obs, key, deterministic)
+
+
+def step_all(su: Setup, env_state, action, settings, base=False):
+    """One decision of every env."""
+    scales = None if settings is None else settings.delta_scales
+    return jax.vmap(lambda s, a: agents.decision(su.env, su.spec, su.skill, su.base_cond, s, a, scales, base))(
+        env_state, action)
+
+
+def terminal(su: Setup, s):
+    # Time-aware: the episode clock is in the state, so the time limit is a true terminal.
+    return s.terminated | s.truncated if su.cfg.time_aware else s.terminated
+
+
+def reset_all(su: Setup, keys, settings):
+    return jax.vmap(lambda k: _reset(su.env, k, settings))(keys)
+
+
+def init(su: Setup, key, settings: RunSettings | None = None) -> TrainState:
+    """Reset envs, a fresh agent and an empty buffer."""
+    cfg, spec = su.cfg, su.spec
+    k_env, k_agent, k_run = jax.random.split(key, 3)
+    env_state = reset_all(su, jax.random.split(k_env, cfg.num_envs), settings)
+    obs = jax.vmap(lambda s: observe(su, s))(env_state)
+    spec_obs = obs_spec(su)
+    agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1),
+                           None if settings is None else settings.hparams)
+    buffer = replay.init(cfg.buffer_capacity, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
+    zero = jnp.zeros((), jnp.int32)
+    return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings)
+
+
+def iteration(su: Setup, ts: TrainState, learn: bool):
+    """One decision of every env, stored, done envs reset, then the SAC updates (if `learn`)."""
+    cfg, spec, env, n = su.cfg, su.spec, su.env, su.cfg.num_envs
+    obs_of = functools.partial(observe, su)
+    key, k_act, k_reset, k_upd = jax.random.split(ts.key, 4)
+    agent_state = sac.observe(ts.agent, ts.obs["state"]) if spec.learns else ts.agent
+    action = act(su, agent_state, ts.obs, k_act, False)
+    env_state, info = step_all(su, ts.env, action, ts.settings)
+    next_obs = jax.vmap(obs_of)(env_state)
+    done = env_state.done
+    transition = replay.Transition(
+        obs=ts.obs, action=action, reward=cfg.reward_scale * info["reward"], next_obs=next_obs,
+        terminated=terminal(su, env_state), truncated=env_state.truncated,
+    )
+    buffer = replay.add(ts.buffer, transition)
+    env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k, ts.settings))(
+        env_state, done, jax.random.split(k_reset, n))
+    obs = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
+                       jax.vmap(obs_of)(env_state), next_obs)
+    def updated():
+        return sac.update_from_buffer(agent_state, buffer, k_upd, cfg.updates_per_iteration,
+                                      unroll=cfg.updates_per_iteration if su.cpu_unroll else 1)
+
+    # One program for warm-up and training (a compile less per run): `learn` is a traced flag,
+    # unbatched under a sweep's vmap, so the cond stays a branch and warm-up skips the updates.
+    # Its zero update metrics are dropped by the host (COLLECT_METRICS).
+    _, no_metrics = jax.eval_shape(updated)
+    agent_state, metrics = jax.lax.cond(
+        learn, updated, lambda: (agent_state, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), no_metrics)))
+    metrics = {**metrics,
+               "train_reward": jnp.mean(info["reward"]),
+               "episodes_done": jnp.sum(done).astype(jnp.int32),
+               "episodes_succeeded": jnp.sum(done & info["success"]).astype(jnp.int32)}
+    ts = TrainState(
+        env=env_state, obs=obs, agent=agent_state, buffer=buffer, key=key,
+        decisions=ts.decisions + n, env_steps=ts.env_steps + jnp.sum(info["steps"]),
+        episodes=ts.episodes + metrics["episodes_done"],
+        successes=ts.successes + metrics["episodes_succeeded"], settings=ts.settings,
+    )
+    return ts, metrics
+
+
+def chunk(su: Setup, ts: TrainState, learn: bool | jax.Array):
+    """`chunk_iterations` iterations in one scan; the metrics averaged over them."""
+    ts, metrics = jax.lax.scan(lambda c, _: iteration(su, c, learn), ts, None, length=su.cfg.chunk_iterations,
+                               unroll=su.cfg.chunk_iterations if su.cpu_unroll else 1)
+    return ts, jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
+
+
+def evaluate(su: Setup, agent_state: sac.SacState, keys: jax.Array, base=False, settings: RunSettings | None = None):
+    """Deterministic episodes, one per key of `keys` (E,), in parallel; base=True runs the base
+    GMM instead of the agent, whatever the agent (a traced flag, so the base-GMM and agent
+    evaluations share one compile per batch size). An episode depends on its key only, not
+    on the batch it runs in."""
+    n_decisions = math.ceil(su.cfg.episode_steps / su.spec.window) + 1
+    env_state = reset_all(su, keys, settings)
+    k_run = jax.random.key(0)  # the deterministic policy draws nothing
+    def body(carry, k):
+        s, ret, success, done = carry
+        obs = jax.vmap(lambda x: observe(su, x))(s)
+        a = act(su, agent_state, obs, k, True)
+        s2, info = step_all(su, s, a, settings, base=base)
+        live = ~done
+        ret = ret + jnp.where(live, info["reward"], 0.0)
+        success = success | (live & info["success"])
+        return (s2, ret, success, done | s2.done), None
+
+    z = jnp.zeros(keys.shape[0])
+    init = (env_state, z, z.astype(bool), z.astype(bool))
+    (_, ret, success, _), _ = jax.lax.scan(body, init, jax.random.split(k_run, n_decisions))
+    return {"success": success.astype(jnp.float32), "return": ret}
+
+
+def add_demos(su: Setup, ts: TrainState, key: jax.Array) -> TrainState:
+    """Run the scripted expert (true target) and store its steps as SAC transitions (the sac
+    agent's demos). Call on an empty buffer: live rows are packed first and the fill count set
+    to them."""
+    cfg, env = su.cfg, su.env
+    obs_of = functools.partial(observe, su)
+    env_state = reset_all(su, jax.random.split(key, cfg.demo_episodes), ts.settings)
+    target = env_state.info["target_true"]
+
+    def body(carry, _):
+        s, done = carry
+        obs = jax.vmap(obs_of)(s)
+        v = jax.vmap(env.expert_action)(s, target)
+        a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
+        s2, info = step_all(su, s, a, ts.settings)
+        t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"],
+                              next_obs=jax.vmap(obs_of)(s2), terminated=terminal(su, s2),
+                              truncated=s2.truncated)
+        return (s2, done | s2.done), (t, ~done)
+
+    init = (env_state, jnp.zeros(cfg.demo_episodes, bool))
+    _, (t, live) = jax.lax.scan(body, init, None, length=cfg.episode_steps)
+    t, live = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), (t, live))
+    order = jnp.argsort(~live, stable=True)
+    buffer = replay.add(ts.buffer, jax.tree.map(lambda x: x[order], t))
+    n_live = jnp.sum(live).astype(jnp.int32)
+    buffer = buffer.replace(position=n_live % buffer.capacity, size=n_live)
+    return ts.replace(buffer=buffer)
+
+
 def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
-    """Compile-ready functions for `cfg` on `env` with the fitted `skill`."""
-    spec = agents.make_spec(cfg.agent, cfg.window, cfg.delta, cfg.residual_scale,
-                            skill.gmm.n_components, skill.dim)
-    with_image = cfg.sensor
-    base_cond = skill_lib.condition(skill.gmm)
-    n = cfg.num_envs
-    # XLA:CPU runs convolutions inside a scan ~50x slower than unrolled (BENCHMARKS.md): on the
-    # CPU, unroll the loops that hold a strided-conv encoder (the default patch encoder is
-    # matrix products only and needs no unrolling).
-    cpu_unroll = with_image and not cfg.sac.encoder_patches and jax.default_backend() == "cpu"
-
-    def obs_of(s):
-        return agents.sac_obs(env, s, with_image, cfg.time_aware)
-
-    def obs_spec():
-        s = jax.eval_shape(env.reset, jax.random.key(0))
-        return jax.eval_shape(obs_of, s)
-
-    def act(agent_state, obs, key, deterministic):
-        if not spec.learns:
-            return jnp.zeros(obs["state"].shape[:-1] + (1,))
-        return sac.act(agent_state, obs, key, deterministic)
-
-    def step_all(env_state, action, settings, base=False):
-        scales = None if settings is None else settings.delta_scales
-        return jax.vmap(lambda s, a: agents.decision(env, spec, skill, base_cond, s, a, scales, base))(
-            env_state, action)
-
-    def terminal(s):
-        # Time-aware: the episode clock is in the state, so the time limit is a true terminal.
-        return s.terminated | s.truncated if cfg.time_aware else s.terminated
-
-    def reset_all(keys, settings):
-        return jax.vmap(lambda k: _reset(env, k, settings))(keys)
-
-    def init(key, settings: RunSettings | None = None):
-        k_env, k_agent, k_run = jax.random.split(key, 3)
-        env_state = reset_all(jax.random.split(k_env, n), settings)
-        obs = jax.vmap(obs_of)(env_state)
-        spec_obs = obs_spec()
-        agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1),
-                               None if settings is None else settings.hparams)
-        buffer = replay.init(cfg.buffer_capacity, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
-        zero = jnp.zeros((), jnp.int32)
-        return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings)
-
-    def iteration(ts: TrainState, learn: bool):
-        key, k_act, k_reset, k_upd = jax.random.split(ts.key, 4)
-        agent_state = sac.observe(ts.agent, ts.obs["state"]) if spec.learns else ts.agent
-        action = act(agent_state, ts.obs, k_act, False)
-        env_state, info = step_all(ts.env, action, ts.settings)
-        next_obs = jax.vmap(obs_of)(env_state)
-        done = env_state.done
-        transition = replay.Transition(
-            obs=ts.obs, action=action, reward=cfg.reward_scale * info["reward"], next_obs=next_obs,
-            terminated=terminal(env_state), truncated=env_state.truncated,
-        )
-        buffer = replay.add(ts.buffer, transition)
-        env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k, ts.settings))(
-            env_state, done, jax.random.split(k_reset, n))
-        obs = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
-                           jax.vmap(obs_of)(env_state), next_obs)
-        def updated():
-            return sac.update_from_buffer(agent_state, buffer, k_upd, cfg.updates_per_iteration,
-                                          unroll=cfg.updates_per_iteration if cpu_unroll else 1)
-
-        # One program for warm-up and training (a compile less per run): `learn` is a traced flag,
-        # unbatched under a sweep's vmap, so the cond stays a branch and warm-up skips the updates.
-        # Its zero update metrics are dropped by the host (COLLECT_METRICS).
-        _, no_metrics = jax.eval_shape(updated)
-        agent_state, metrics = jax.lax.cond(
-            learn, updated, lambda: (agent_state, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), no_metrics)))
-        metrics = {**metrics,
-                   "train_reward": jnp.mean(info["reward"]),
-                   "episodes_done": jnp.sum(done).astype(jnp.int32),
-                   "episodes_succeeded": jnp.sum(done & info["success"]).astype(jnp.int32)}
-        ts = TrainState(
-            env=env_state, obs=obs, agent=agent_state, buffer=buffer, key=key,
-            decisions=ts.decisions + n, env_steps=ts.env_steps + jnp.sum(info["steps"]),
-            episodes=ts.episodes + metrics["episodes_done"],
-            successes=ts.successes + metrics["episodes_succeeded"], settings=ts.settings,
-        )
-        return ts, metrics
-
-    def chunk(ts: TrainState, learn: bool | jax.Array):
-        ts, metrics = jax.lax.scan(lambda c, _: iteration(c, learn), ts, None, length=cfg.chunk_iterations,
-                                   unroll=cfg.chunk_iterations if cpu_unroll else 1)
-        return ts, jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
-
-    n_decisions = math.ceil(cfg.episode_steps / spec.window) + 1
-
-    def evaluate(agent_state: sac.SacState, keys: jax.Array, base=False, settings: RunSettings | None = None):
-        """Deterministic episodes, one per key of `keys` (E,), in parallel; base=True runs the base
-        GMM instead of the agent, whatever the agent (a traced flag, so the base-GMM and agent
-        evaluations share one compile per batch size). An episode depends on its key only, not
-        on the batch it runs in."""
-        env_state = reset_all(keys, settings)
-        k_run = jax.random.key(0)  # the deterministic policy draws nothing
-        def body(carry, k):
-            s, ret, success, done = carry
-            obs = jax.vmap(obs_of)(s)
-            a = act(agent_state, obs, k, True)
-            s2, info = step_all(s, a, settings, base=base)
-            live = ~done
-            ret = ret + jnp.where(live, info["reward"], 0.0)
-            success = success | (live & info["success"])
-            return (s2, ret, success, done | s2.done), None
-
-        z = jnp.zeros(keys.shape[0])
-        init = (env_state, z, z.astype(bool), z.astype(bool))
-        (_, ret, success, _), _ = jax.lax.scan(body, init, jax.random.split(k_run, n_decisions))
-        return {"success": success.astype(jnp.float32), "return": ret}
-
-    add_demos = None
+    """The jitted pieces for `cfg` on `env` with the fitted `skill`."""
+    su = make_setup(cfg, env, skill)
+    demos = None
     if cfg.agent == "sac" and cfg.demo_episodes > 0:
-        n_demo_rows = cfg.demo_episodes * cfg.episode_steps
-        if n_demo_rows > cfg.buffer_capacity:
+        if cfg.demo_episodes * cfg.episode_steps > cfg.buffer_capacity:
             raise ValueError(f"buffer_capacity ({cfg.buffer_capacity}) must hold the demo steps "
                              f"({cfg.demo_episodes} x {cfg.episode_steps})")
-
-        def add_demos(ts: TrainState, key: jax.Array) -> TrainState:
-            """Run the scripted expert (true target) and store its steps as SAC transitions.
-
-            Call on an empty buffer: live rows are packed first and the fill count set to them.
-            """
-            env_state = reset_all(jax.random.split(key, cfg.demo_episodes), ts.settings)
-            target = env_state.info["target_true"]
-
-            def body(carry, _):
-                s, done = carry
-                obs = jax.vmap(obs_of)(s)
-                v = jax.vmap(env.expert_action)(s, target)
-                a = jnp.clip(v / env.config.max_speed, -1.0, 1.0)
-                s2, info = step_all(s, a, ts.settings)
-                t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"],
-                                      next_obs=jax.vmap(obs_of)(s2), terminated=terminal(s2),
-                                      truncated=s2.truncated)
-                return (s2, done | s2.done), (t, ~done)
-
-            init = (env_state, jnp.zeros(cfg.demo_episodes, bool))
-            _, (t, live) = jax.lax.scan(body, init, None, length=cfg.episode_steps)
-            t, live = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), (t, live))
-            order = jnp.argsort(~live, stable=True)
-            buffer = replay.add(ts.buffer, jax.tree.map(lambda x: x[order], t))
-            n_live = jnp.sum(live).astype(jnp.int32)
-            buffer = buffer.replace(position=n_live % buffer.capacity, size=n_live)
-            return ts.replace(buffer=buffer)
-
-        add_demos = jax.jit(add_demos)
-
+        demos = jax.jit(functools.partial(add_demos, su))
     return Program(
-        cfg=cfg, env=env, spec=spec, skill=skill, with_image=with_image,
-        init=jax.jit(init),
-        chunk=jax.jit(chunk),
-        evaluate=jax.jit(evaluate),
-        add_demos=add_demos,
+        cfg=cfg, env=env, spec=su.spec, skill=skill, with_image=su.with_image,
+        init=jax.jit(functools.partial(init, su)),
+        chunk=jax.jit(functools.partial(chunk, su)),
+        evaluate=jax.jit(functools.partial(evaluate, su)),
+        add_demos=demos,
     )

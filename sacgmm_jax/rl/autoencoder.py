@@ -3,9 +3,9 @@
 Two layer kinds, chosen by `patches`:
 - patch convolutions (default, `patches=(2, 2, 2)`): layer i is a convolution whose kernel equals
   its stride p_i (non-overlapping patches), computed as space-to-depth + a dense layer; the
-  decoder mirrors it with dense + depth-to-space. Only matrix products: on XLA:CPU its gradient
-  ran ~40x faster than the strided-conv stack below and, unlike real convolutions, it stays fast
-  inside `lax.scan` (BENCHMARKS.md), so the full trainer runs on a laptop CPU.
+  decoder mirrors it with dense + depth-to-space. Only matrix products, so it stays fast on
+  XLA:CPU, inside `lax.scan` too (BENCHMARKS.md, "Convolutions inside a scan on the CPU"), and
+  the full trainer runs on a laptop CPU.
 - strided convolutions (`patches=()`): 4x4 stride-2 convolutions, the SAC-AE / DreamerV3 stack;
   the decoder uses x2 nearest-neighbour upsampling + 3x3 convolutions (no checkerboard
   artefacts) and crops to the input size.

@@ -29,6 +29,7 @@ from flax import linen as nn
 from flax import struct
 
 from sacgmm_jax.rl import replay
+from sacgmm_jax.rl.losses import actor_loss, alpha_loss, critic_loss, polyak, td_target
 from sacgmm_jax.rl.autoencoder import Decoder, Encoder, check_image_shape, check_layers, latent_reconstruction_loss
 from sacgmm_jax.rl.networks import GaussianActor, TwinCritic, activation, sample_tanh_gaussian
 
@@ -42,19 +43,24 @@ HPARAM_NAMES = (
 class SacConfig:
     """Static SAC settings, and the defaults for `SacHparams`.
 
-    init_alpha defaults to 1.0, as in the ICRA-era SAC-GMM code and SB3; lambda_z to 1e-6 and
-    decoder_weight_decay to 1e-7, as in RAE (the original SAC-GMM code shipped lambda_z = 0).
-    target_entropy None means -action_dim of the SAC action.
+    The defaults are the SAC every agent of this repo trains with. Where they depart from the
+    paper's code (init_alpha 1.0, latent_dim 50, ae_lr 3e-5, plain critic, raw state), the
+    reason is at the field and the measurements in BENCHMARKS.md, "SAC departures from the
+    paper". lambda_z 1e-6 and decoder_weight_decay 1e-7 are RAE's (the original SAC-GMM code
+    shipped lambda_z = 0). target_entropy None means -action_dim of the SAC action.
     """
 
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
-    critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (networks.TwinCritic)
-    normalize_state: bool = False    # standardise the state vector by running statistics (`observe`)
+    # LayerNorm in the critic's hidden layers: plain critics overshot the largest possible return
+    critic_layer_norm: bool = True
+    # standardise the state vector by running statistics (`observe`): poses in metres vary by ~1 cm
+    # where it matters, and unscaled the policy ignored them
+    normalize_state: bool = True
     log_std_min: float = -20.0
     log_std_max: float = 2.0
     batch_size: int = 256
-    latent_dim: int = 50
+    latent_dim: int = 16
     encoder_features: tuple[int, ...] = (16, 32, 64)
     encoder_patches: tuple[int, ...] = (2, 2, 2)   # () = 4x4 stride-2 convolutions (autoencoder.py)
     spatial_softmax: bool = False  # the latent from the last maps' keypoints (autoencoder.Encoder)
@@ -62,10 +68,10 @@ class SacConfig:
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
     alpha_lr: float = 3e-4
-    ae_lr: float = 3e-5
+    ae_lr: float = 1e-3             # RAE's rate: at the paper's 3e-5 the reconstruction barely moved
     gamma: float = 0.99
     tau: float = 0.005
-    init_alpha: float = 1.0
+    init_alpha: float = 0.1         # from 1.0 the entropy bonus of a 39-D action outweighed the reward
     lambda_z: float = 1e-6
     decoder_weight_decay: float = 1e-7
     # Beyond the paper (0 = its autoencoder): weight of an auxiliary loss that predicts the SAC
@@ -318,31 +324,6 @@ def act(state: SacState, obs: dict[str, jax.Array], key: jax.Array, deterministi
     return sample_tanh_gaussian(key, mean, log_std)[0]
 
 
-def td_target(reward, terminated, next_q, next_log_prob, alpha, gamma) -> jax.Array:
-    """Soft Bellman target r + gamma (1 - terminated) (min Q_targ(s', a') - alpha log pi(a'|s')).
-
-    All (B,) (alpha, gamma scalars). Truncated transitions are not terminated, so they bootstrap.
-    """
-    not_done = 1.0 - terminated.astype(reward.dtype)
-    return reward + gamma * not_done * (next_q - alpha * next_log_prob)
-
-
-def critic_loss(q: jax.Array, target: jax.Array) -> jax.Array:
-    """Sum over critics of the mean squared TD error. q: (n_critics, B), target: (B,)."""
-    return jnp.sum(jnp.mean((q - target) ** 2, axis=-1))
-
-
-def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float) -> jax.Array:
-    """log_alpha * (entropy - target): descending it raises alpha when entropy is below target."""
-    entropy = -jnp.mean(log_prob)
-    return log_alpha * jax.lax.stop_gradient(entropy - target_entropy)
-
-
-def polyak(target, online, tau) -> Any:
-    """target <- tau * online + (1 - tau) * target, leaf by leaf."""
-    return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
-
-
 def _adam_step(params, grads, opt_state, lr):
     updates, opt_state = optax.scale_by_adam().update(grads, opt_state)
     return jax.tree.map(lambda p, u: p - lr * u, params, updates), opt_state
@@ -381,7 +362,7 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
     def actor_loss_fn(ap):
         a, logp = sample_tanh_gaussian(k_pi, *nets.actor.apply(ap, s))
         q_pi = jnp.min(nets.critic.apply(params["critic"], s, a), axis=0)
-        return jnp.mean(alpha * logp - q_pi), logp
+        return actor_loss(logp, q_pi, alpha), logp
 
     (a_loss, logp), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(params["actor"])
     params["actor"], opt_state["actor"] = _adam_step(params["actor"], grads, opt_state["actor"], hp.actor_lr)
@@ -436,8 +417,9 @@ def update_from_buffer(
     """`n_updates` gradient steps, each on a fresh batch of `config.batch_size` from `buffer`.
 
     Returns the new state and the metrics averaged over the steps. `unroll` is passed to
-    `lax.scan`: on XLA:CPU convolutions inside a loop body ran ~30x slower than unrolled
-    (jax 0.6.2), so image agents on CPU want unroll = n_updates; GPUs need no unrolling.
+    `lax.scan`: image agents with strided convolutions on the CPU want unroll = n_updates, as
+    XLA:CPU runs convolutions in a loop body slowly (BENCHMARKS.md, "Convolutions inside a scan
+    on the CPU"); GPUs need no unrolling.
     """
     if int(n_updates) < 1:
         raise ValueError(f"n_updates must be >= 1, got {n_updates}")

@@ -19,8 +19,8 @@ from jax.scipy.linalg import solve_triangular
 
 from sacgmm_jax.skill.gmm import Gmm, check_indices
 
-# Full float32 contractions: at K, D <= 7 TF32 (the GPU default) saves nothing, and on an H100 it
-# put the vmapped `predict` 6e-2 away from `predict_soa` on a random K=3 mixture (bench/gmr_bench.py).
+# Full float32 contractions: at these sizes TF32 (the GPU default) saves nothing and visibly
+# perturbs the regression (BENCHMARKS.md, "GMR precision on the GPU").
 HIGHEST = jax.lax.Precision.HIGHEST
 
 
