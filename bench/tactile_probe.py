@@ -1,14 +1,16 @@
-"""Does the peg's tactile image reveal the target's observation error? A supervised probe.
+"""Does the sensor image reveal the target's observation error? A supervised probe, any env.
 
-SAC-GMM on the peg sees a blank tactile image until the peg touches the board, so the question
-is what the image says *at the decisions where it is not blank*. This rolls out the base skill
-(zero SAC action, noise 1 cm) and records, at every decision boundary, the SAC observation
-(state vector and tactile image, as the trainer builds it) and the error the policy would have
-to undo, true minus observed target. A small regressor (the SAC patch encoder + an MLP head) is
-trained on it, and the held-out RMSE per axis is reported separately for contact decisions
-(non-blank image) and free-space ones, against the 10 mm noise.
+This rolls out the base skill (zero SAC action, noise 1 cm) and records, at every decision
+boundary, the SAC observation (state vector and image, as the trainer builds it) and the error
+the policy would have to undo, true minus observed target. A small regressor (the SAC patch
+encoder + an MLP head) is trained on it with the image and without, and the held-out RMSE per
+axis is reported (held out by episode). On the peg the tactile image is blank until the peg
+touches the board, so the figures there are split into contact decisions (an image other than
+the nominal-grasp frame) and free-space ones; `lateral_ratio` is the x-y RMSE with the image
+over that without it, at contact decisions (peg) or at every decision after the first (lever,
+door: their cameras always see the scene).
 
-    python bench/tactile_probe.py --episodes 1024 --steps 3000 --json out.json
+    python bench/tactile_probe.py --env peg --episodes 1024 --steps 3000 --json out.json
 """
 from __future__ import annotations
 
@@ -79,26 +81,32 @@ def fit(data, idx_fit, idx_test, use_image: bool, steps: int, sd) -> np.ndarray:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="peg", choices=["peg", "lever", "door"])
     p.add_argument("--episodes", type=int, default=1024)
     p.add_argument("--decisions", type=int, default=10)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--json", default=None)
     p.add_argument("--save", default=None, help="also write the collected samples (npz)")
     args = p.parse_args()
-    cfg, _ = train.parse(["--env", "peg", "--agent", "gmm"])
+    cfg, _ = train.parse(["--env", args.env, "--agent", "gmm"])
     t0 = time.perf_counter()
     program = run.prepare(cfg)
     data = collect(program, args.episodes, args.decisions)
     if args.save:
         np.savez_compressed(args.save, **data)
-    contact = data["image"].reshape(len(data["image"]), -1).max(-1) > 0
+    env = program.env
+    if hasattr(env, "sensor"):   # tactile: contact = an image other than the nominal-grasp frame
+        blank = env.sensor.blank.reshape(-1)
+        contact = np.abs(data["image"].reshape(len(data["image"]), -1).astype(np.float32) - blank).max(-1) > 0.05
+    else:
+        contact = data["decision"] > 0
     live = data["live"]
     n = len(live)
     ep_id = (np.arange(n) // (128 * args.decisions)) * 128 + np.arange(n) % 128
     test_ep = ep_id % 5 == 0  # 20% of episodes held out
     idx_fit = np.flatnonzero(live & ~test_ep)
     sd = data["error"][idx_fit].std(0)
-    result = {"episodes": args.episodes, "decisions": args.decisions, "steps": args.steps, "noise_std_mm": (1000 * sd).round(2).tolist(),
+    result = {"env": args.env, "episodes": args.episodes, "decisions": args.decisions, "steps": args.steps, "noise_std_mm": (1000 * sd).round(2).tolist(),
               "live_decisions": int(live.sum()), "contact_fraction_of_live": round(float(contact[live].mean()), 3)}
     per_decision = [round(float(contact[live & (data["decision"] == t)].mean()), 3) for t in range(args.decisions)]
     result["contact_fraction_by_decision"] = per_decision
@@ -112,7 +120,10 @@ def main() -> None:
             "rmse_mm_contact": (1000 * np.sqrt((err[c] ** 2).mean(0))).round(2).tolist(),
             "rmse_mm_free": (1000 * np.sqrt((err[~c] ** 2).mean(0))).round(2).tolist(),
         }
+        result[name]["rmse_mm_xy_contact"] = round(float(1000 * np.sqrt((err[c][:, :2] ** 2).mean())), 2)
         print(name, result[name], flush=True)
+    result["lateral_ratio"] = round(result["image+state"]["rmse_mm_xy_contact"]
+                                    / result["state only"]["rmse_mm_xy_contact"], 3)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     result["device"] = jax.devices()[0].device_kind
     print(json.dumps(result))

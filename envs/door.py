@@ -39,7 +39,7 @@ class DoorConfig(HandleTaskConfig):
 
     object_x_range: tuple[float, float] = (-0.10, 0.0)
     object_y_range: tuple[float, float] = (0.15, 0.25)
-    gripper_start: tuple[float, float, float] = (0.0, -0.05, 0.175)  # about level with the handle
+    start_offset: tuple[float, float, float] = (-0.02, -0.19, -0.01)  # about level with the handle
     camera_near: float = 0.0
     camera_far: float = 0.6
     success_angle: float = 0.6       # hinge angle (rad) that counts as open

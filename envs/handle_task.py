@@ -4,7 +4,10 @@ Both scenes have a gripper on three slide joints (TCP at `qpos[0:3]`, velocity a
 action is a Cartesian velocity) with two pad fingers, and an articulated object placed at random
 every episode. The task's progress is one joint of that object.
 
-Placement: MJX overwrites a mocap body's pose after its kinematic tree pass, so bodies *below* a
+Placement: the object's base goes to a random x, y and height every episode, its handle is
+observed with noise, and the gripper starts at `start_offset` (+ `start_jitter`) from the
+*observed* handle, as a robot placed by its perception would, so its start says nothing about
+the observation error. MJX overwrites a mocap body's pose after its kinematic tree pass, so bodies *below* a
 mocap body stay at their model positions (C MuJoCo moves them). The object's root is therefore a
 plain world body whose `body_pos` is swapped into the `mjx.Model` that steps each env
 (`placed_model`); under `vmap` that model is batched in `body_pos` only.
@@ -38,8 +41,9 @@ class HandleTaskConfig(EnvConfig):
 
     object_x_range: tuple[float, float] = (-0.05, 0.05)   # object base x, uniform per episode
     object_y_range: tuple[float, float] = (0.10, 0.20)    # object base y, uniform per episode
-    gripper_start: tuple[float, float, float] = (0.0, -0.08, 0.12)
-    gripper_jitter: float = 0.03        # uniform +- per axis on the gripper start
+    object_z_range: tuple[float, float] = (-0.02, 0.02)   # object base height about the model's, uniform
+    start_offset: tuple[float, float, float] = (0.03, -0.23, 0.065)  # gripper start - observed handle
+    start_jitter: tuple[float, float, float] = (0.05, 0.05, 0.03)    # uniform +- per axis on that
     grip_close: float = 0.025           # finger position target after the beam breaks (full close)
     image_every: int = 0                # step re-renders the image every k steps; 0: never (use `with_image`)
     camera_near: float = 0.2            # depth (m) mapped to 0 in a depth image
@@ -50,14 +54,15 @@ class HandleTaskConfig(EnvConfig):
 
     def validate(self) -> None:
         super().validate()
-        for name in ("object_x_range", "object_y_range"):
+        for name in ("object_x_range", "object_y_range", "object_z_range"):
             lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise ValueError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
-        if len(self.gripper_start) != 3:
-            raise ValueError(f"gripper_start must have 3 entries, got {self.gripper_start}")
-        if self.gripper_jitter < 0:
-            raise ValueError(f"gripper_jitter must be >= 0, got {self.gripper_jitter}")
+        for name in ("start_offset", "start_jitter"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"{name} must have 3 entries, got {getattr(self, name)}")
+        if min(self.start_jitter) < 0:
+            raise ValueError(f"start_jitter must be >= 0 per axis, got {self.start_jitter}")
         if not 0 <= self.camera_near < self.camera_far:
             raise ValueError(f"need 0 <= camera_near < camera_far, got {self.camera_near}, {self.camera_far}")
         if not 0 <= self.camera_fovy < 180:
@@ -89,6 +94,10 @@ class HandleTaskEnv(MjxEnv):
             raise ValueError(f"{self.object_base!r} must be a non-mocap child of the world body")
         joint = self._id(mujoco.mjtObj.mjOBJ_JOINT, self.object_joint)
         self.progress_adr = int(m.jnt_qposadr[joint])
+        nominal = mujoco.MjData(m)
+        mujoco.mj_forward(m, nominal)
+        # The handle in the (unrotated) base's frame with the task joint at rest: the true target.
+        self._handle_from_base = np.asarray(nominal.site_xpos[self._handle] - nominal.xpos[self._base], np.float32)
         self.camera = camera.make_camera(
             m, self.camera_name, self.config.image_size, self.config.image_size,
             geomgroup=SCENE_GROUPS, near=self.config.camera_near, far=self.config.camera_far,
@@ -117,22 +126,25 @@ class HandleTaskEnv(MjxEnv):
 
     # -- env API ----------------------------------------------------------------------------
     def reset(self, key: jax.Array, target_noise: jax.Array | None = None) -> State:
+        """A fresh episode: the object at a random place and height, its handle observed with
+        noise, and the gripper started relative to the *observed* handle, as a robot placed by its
+        perception would be, so the start pose says nothing about the observation error."""
         cfg = self.config
         sigma = cfg.target_noise if target_noise is None else target_noise
         k_obj, k_grip, k_noise, k_env = jax.random.split(key, 4)
-        lo, hi = np.array([cfg.object_x_range, cfg.object_y_range]).T
-        xy = jax.random.uniform(k_obj, (2,), minval=lo, maxval=hi)
-        grip = jnp.asarray(cfg.gripper_start) + jax.random.uniform(
-            k_grip, (3,), minval=-cfg.gripper_jitter, maxval=cfg.gripper_jitter
-        )
-        object_pos = jnp.asarray(self.mj_model.body_pos[self._base]).at[0:2].set(xy)
+        lo, hi = np.array([cfg.object_x_range, cfg.object_y_range, cfg.object_z_range]).T
+        place = jax.random.uniform(k_obj, (3,), minval=lo, maxval=hi)   # x, y absolute; z about the model's
+        object_pos = jnp.asarray(self.mj_model.body_pos[self._base]).at[0:2].set(place[0:2]).at[2].add(place[2])
+        target_true = object_pos + self._handle_from_base
+        target_obs = target_true + sigma * jax.random.normal(k_noise, (3,))
+        jitter = jnp.asarray(cfg.start_jitter)
+        grip = target_obs + jnp.asarray(cfg.start_offset) + jax.random.uniform(k_grip, (3,), minval=-jitter, maxval=jitter)
         model = self.placed_model(object_pos)
         data = mjx.make_data(model)
         data = mjx.forward(model, data.replace(qpos=data.qpos.at[0:3].set(grip)))
-        target_true = data.site_xpos[self._handle]
         info = {
             "target_true": target_true,
-            "target_obs": target_true + sigma * jax.random.normal(k_noise, (3,)),
+            "target_obs": target_obs,
             "object_pos": object_pos,
             "grasped": jnp.array(False),
             "step": jnp.array(0, jnp.int32),

@@ -3,13 +3,14 @@
 Scene (`assets/peg.xml`): a floating gripper on three slide joints (gravity compensated,
 velocity actuators with force limits, so ctrl is the commanded Cartesian velocity and pushing
 into the board jams instead of teleporting) holds a 50 mm square box peg between two gel pads.
-The board, a mocap body moved to a random xy each episode, has a square hole 2 `clearance`
+The board, a mocap body moved to a random place and height each episode, has a square hole 2 `clearance`
 wider than the peg, built from four boxes, with `rim_radius` capsule beads along the hole's
 edges (a rounded rim: a peg edge landing on the inner half of a bead is pushed toward the
 hole, one landing further out jams). Only explicit peg-board pairs collide (24 contact slots).
 
 Grasp model. The peg hangs from the gripper on a 6-DoF spring-damper mount at the grasp point
-(4000 N/m, 8 N m/rad, overdamped). This stands for the compliance of the gel pads and the
+(4000 N/m; 1 N m/rad about the horizontal axes, where a gel grasp lets a peg pivot, 8 N m/rad
+about the vertical; overdamped). This stands for the compliance of the gel pads and the
 grasp: loads on the peg displace and tilt it in the hand, and it springs back when unloaded. A pure friction
 grasp was tried first; MuJoCo's soft friction lets a squeezed peg creep by 0.02-1.6 mm/s under
 its own weight, so the tactile reference drifts and the peg slips out during long jams. If the
@@ -19,8 +20,9 @@ real grasp would let go), the episode fails ("lost"). The velocity actuators cap
 
 Observations: "pose" the nominal peg-tip position (gripper position + fixed grasp offset, i.e.
 proprioception; the true tip moves with the mount), "target" the hole centre at the rim crest
-plus N(0, target_noise) per axis drawn at reset, "image" the (2, S, S) tactile pressed-harder image
-of `envs.tactile`. `step` refreshes the image every `image_every` steps (0: never; the caller
+plus N(0, target_noise) per axis drawn at reset, "image" the (6, S, S) tactile image of
+`envs.tactile` (pressed per pad, then gel shear u, v per pad). The peg starts above the
+*observed* hole, as a robot placed by its perception would. `step` refreshes the image every `image_every` steps (0: never; the caller
 uses `sensor_image` / `with_image`, as SAC-GMM needs one frame every N = 32 steps).
 
 Success: the true peg tip at least `success_depth` below the rim crest, inside the hole.
@@ -56,15 +58,17 @@ class PegConfig(EnvConfig):
     clearance: float = 0.003            # hole half width minus peg half width (paper: 3 mm a side)
     rim_radius: float = 0.003           # radius of the rounded rim beads (see bench/peg_calibration.py)
     success_depth: float = 0.02         # peg tip below the rim crest that counts as inserted
-    board_range: float = 0.05           # board centre uniform in [-r, r]^2
-    start_range: float = 0.05           # start tip xy uniform in [-r, r]^2
-    start_height: tuple[float, float] = (0.06, 0.10)  # start tip height above the rim crest
+    board_range: float = 0.05           # board centre xy uniform in [-r, r]^2
+    board_height_range: float = 0.02    # board (rim crest) height uniform in +-r about the model's
+    start_range: float = 0.05           # start tip xy: observed hole + uniform [-r, r]^2
+    start_height: tuple[float, float] = (0.06, 0.10)  # start tip height above the observed rim crest
     lost_shift: float = 0.008           # mount displacement that counts as losing the peg
     lost_tilt: float = 0.2              # mount rotation that counts as losing the peg
     image_every: int = 0                # step refreshes the image every k steps; 0 = never (under
                                         # vmap the refresh runs every step, as lax.cond becomes select)
-    tactile_deadband: float = 2e-4      # depth change below this reads 0 (m)
+    tactile_deadband: float = 5e-5      # depth change below this reads 0 (m)
     tactile_scale: float = 2e-3         # depth change that reads 1 (m), above the deadband
+    tactile_shear_scale: float = 5e-3   # in-plane gel displacement that reads 0 or 1 (m); 0.5 is none
     expert_hover: float = 0.03          # expert aligns this high above the target
     expert_depth: float = 0.03          # expert aims this far below the rim crest
     expert_align_tol: float = 0.002     # expert descends once this close in xy
@@ -72,14 +76,16 @@ class PegConfig(EnvConfig):
 
     def validate(self) -> None:
         super().validate()
-        positive = ("clearance", "rim_radius", "success_depth", "lost_shift", "lost_tilt", "tactile_scale")
+        positive = ("clearance", "rim_radius", "success_depth", "lost_shift", "lost_tilt", "tactile_scale",
+                "tactile_shear_scale")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.success_depth < _BOARD_THICKNESS:
             raise ValueError(f"success_depth must be in (0, {_BOARD_THICKNESS}), got {self.success_depth}")
-        if self.board_range < 0 or self.start_range < 0:
-            raise ValueError(f"board_range and start_range must be >= 0, got {self.board_range}, {self.start_range}")
+        if self.board_range < 0 or self.start_range < 0 or self.board_height_range < 0:
+            raise ValueError(f"board_range, board_height_range and start_range must be >= 0, got "
+                             f"{self.board_range}, {self.board_height_range}, {self.start_range}")
         lo, hi = self.start_height
         if not 0 < lo <= hi:
             raise ValueError(f"start_height must be (lo, hi) with 0 < lo <= hi, got {self.start_height}")
@@ -94,7 +100,7 @@ class PegEnv(MjxEnv):
 
     config_class = PegConfig
     xml_name = "peg.xml"
-    image_channels = 2
+    image_channels = 6   # pressed per pad, then shear (u, v) per pad (envs.tactile)
 
     def __init__(self, config: PegConfig | None = None, **overrides):
         super().__init__(config, **overrides)
@@ -109,8 +115,9 @@ class PegEnv(MjxEnv):
         nominal = mujoco.MjData(m)
         mujoco.mj_forward(m, nominal)
         self.sensor = tactile.make_tactile(
-            m, nominal, ("pad_p", "pad_n"), _PEG_GROUP, "gripper", self.config.image_size,
+            m, nominal, ("pad_p", "pad_n"), _PEG_GROUP, "gripper", self.config.image_size, object_body="peg",
             deadband=self.config.tactile_deadband, scale=self.config.tactile_scale,
+            shear_scale=self.config.tactile_shear_scale,
         )
 
     def _load_model(self) -> mujoco.MjModel:
@@ -160,13 +167,18 @@ class PegEnv(MjxEnv):
         return state.replace(obs={**state.obs, "image": self.sensor_image(state)})
 
     def reset(self, key: jax.Array, target_noise: jax.Array | None = None) -> State:
+        """A fresh episode: the board at a random place and height, the hole observed with noise,
+        and the peg started relative to the *observed* hole, as a robot placed by its perception
+        would be, so the start pose says nothing about the observation error."""
         cfg = self.config
         sigma = cfg.target_noise if target_noise is None else target_noise
         key, k_board, k_start, k_height, k_noise = jax.random.split(key, 5)
-        board_xy = jax.random.uniform(k_board, (2,), minval=-cfg.board_range, maxval=cfg.board_range)
-        target = jnp.concatenate([board_xy, jnp.array([self.crest_z])])
-        tip_xy = jax.random.uniform(k_start, (2,), minval=-cfg.start_range, maxval=cfg.start_range)
-        tip_z = self.crest_z + jax.random.uniform(k_height, (), minval=cfg.start_height[0], maxval=cfg.start_height[1])
+        lo = jnp.array([-cfg.board_range, -cfg.board_range, self.crest_z - cfg.board_height_range])
+        hi = jnp.array([cfg.board_range, cfg.board_range, self.crest_z + cfg.board_height_range])
+        target = jax.random.uniform(k_board, (3,), minval=lo, maxval=hi)
+        observed = target + sigma * jax.random.normal(k_noise, (3,))
+        tip_xy = observed[:2] + jax.random.uniform(k_start, (2,), minval=-cfg.start_range, maxval=cfg.start_range)
+        tip_z = observed[2] + jax.random.uniform(k_height, (), minval=cfg.start_height[0], maxval=cfg.start_height[1])
         gripper = jnp.concatenate([tip_xy, tip_z[None]]) - self.tip_offset
         data = mjx.make_data(self.mjx_model)
         data = data.replace(
@@ -174,7 +186,6 @@ class PegEnv(MjxEnv):
             mocap_pos=data.mocap_pos.at[0].set(target),
         )
         data = mjx.forward(self.mjx_model, data)
-        observed = target + sigma * jax.random.normal(k_noise, (3,))
         state = State(
             data=data,
             obs={"pose": self._pose(data), "target": observed, "image": jnp.zeros(self.sensor.shape, jnp.float32)},

@@ -50,12 +50,14 @@ def make_spec(name: str, window: int, delta: adapt.DeltaConfig, residual_scale: 
 
 
 def sac_obs(env: MjxEnv, state: State, with_image: bool, time_aware: bool = False) -> dict[str, jax.Array]:
-    """What SAC sees: the pose relative to the observed target (as the original code), the pose
-    itself (the paper's robot pose: with it, a sensor that sees the true object can reveal the
-    target's observation error), with `time_aware` the fraction of the episode left, and the
-    sensor image."""
+    """What SAC sees: the pose relative to the observed target (as the original code), with
+    `time_aware` the fraction of the episode left, and the sensor image. Not the pose or the
+    observed target themselves: their placement prior would reveal part of the observation
+    error (an observed target near the edge of the placement range is likely off inwards), and
+    the envs start the robot relative to the observed target, so at reset this state holds
+    nothing about the error (tests/test_noise_leak.py); only the sensor can tell."""
     pose = state.obs["pose"]
-    parts = [pose - state.obs["target"], pose]
+    parts = [pose - state.obs["target"]]
     if time_aware:
         left = 1.0 - state.info["step"].astype(jnp.float32) / env.config.episode_steps
         parts.append(left[None])

@@ -44,7 +44,7 @@ def run_bytes(program: trainer.Program) -> dict[str, int]:
     cfg = program.cfg
     ts = jax.eval_shape(program.init, jax.random.key(0), RunSettings.from_config(cfg))
     item = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), ts.buffer.data)
-    buffer = replay.memory_bytes(cfg.buffer_capacity, item)
+    buffer = replay.memory_bytes(cfg.buffer_rows, item)
     state = _nbytes(ts)
     row_f32 = sum(math.prod(x.shape) * 4 for x in jax.tree.leaves(item))
     temp = TEMP_BATCHES * cfg.sac.batch_size * row_f32 if program.spec.learns else 0

@@ -51,6 +51,20 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def paired_difference(agent: np.ndarray, base: np.ndarray, z: float = 1.96) -> dict:
+    """Agent minus base success over the same episodes (per-episode 0/1 arrays of equal length):
+    the mean difference and its 95% interval from the paired differences' standard error (normal
+    approximation), and the episodes only one of the two solved."""
+    agent, base = np.asarray(agent, float), np.asarray(base, float)
+    if agent.shape != base.shape or agent.ndim != 1 or len(agent) == 0:
+        raise ValueError(f"paired outcomes need two equal-length 1-D arrays, got {agent.shape} and {base.shape}")
+    d = agent - base
+    n = len(d)
+    half = z * (d.std(ddof=1) / math.sqrt(n) if n > 1 else 1.0)
+    return {"diff": float(d.mean()), "ci95": [float(d.mean() - half), float(d.mean() + half)],
+            "agent_only": int((d > 0).sum()), "base_only": int((d < 0).sum()), "episodes": n}
+
+
 def demo_cache_path(env, cfg: trainer.TrainConfig) -> Path:
     """Where the demos of `env` are cached: keyed by the env config, the demo count and seed, and
     the compiled MuJoCo model itself, so that an edited XML never reuses demos of the old one."""
@@ -115,7 +129,17 @@ def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:
     k = int(succ.sum())
     lo, hi = wilson_interval(k, len(succ))
     return {"success": k / len(succ), "successes": k, "trials": len(succ), "ci95": [lo, hi],
-            "return": float(ret.mean())}
+            "return": float(ret.mean()), "outcomes": [int(x) for x in np.asarray(succ) > 0.5]}
+
+
+SUMMARY_KEYS = ("success", "successes", "trials", "ci95", "return")
+
+
+def final_summary(final: dict, base: dict) -> dict:
+    """The summary's "final", "base_gmm" and "paired" entries from two evaluation records of the
+    same episodes (the base GMM's, run before training, and the agent's, after)."""
+    return {"final": {k: final[k] for k in SUMMARY_KEYS}, "base_gmm": {k: base[k] for k in SUMMARY_KEYS},
+            "paired": paired_difference(final["outcomes"], base["outcomes"])}
 
 
 def _finite(metrics: dict) -> list[str]:
@@ -201,7 +225,8 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     t_start = time.perf_counter()
     program = program or prepare(cfg)
     key = jax.random.key(cfg.seed)
-    k_init, k_demo, k_eval, k_base, k_final = jax.random.split(key, 5)
+    # The base GMM runs the final evaluation's episodes (k_final): the two are paired.
+    k_init, k_demo, k_eval, k_final = jax.random.split(key, 4)
 
     metrics_path = out / "metrics.jsonl"
     mngr = checkpoint.manager(out / "checkpoints")
@@ -216,7 +241,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     else:
         if program.add_demos is not None:
             ts = program.add_demos(ts, k_demo)
-        base = _evaluate(program, ts.agent, k_base, cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
+        base = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
     n_devices = env_devices(cfg.num_envs, devices)
     ts, chunk = _sharded(program, ts, n_devices)
@@ -279,8 +304,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     base = next(r for r in records if r["kind"] == "baseline")
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
-        "interactions": int(ts.decisions), "env_steps": int(ts.env_steps),
-        "final": final, "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
+        "interactions": int(ts.decisions), "env_steps": int(ts.env_steps), **final_summary(final, base),
         "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]), "env_devices": n_devices,
         "processes": jax.process_count(),
     }
@@ -292,7 +316,7 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
 
 
 def format_summary(summary: dict) -> str:
-    f, b = summary["final"], summary["base_gmm"]
+    f, b, p = summary["final"], summary["base_gmm"], summary["paired"]
     rows = [
         ("model", "success", "95% CI", "trials"),
         ("base GMM", f"{b['success']:.0%}", f"[{b['ci95'][0]:.0%}, {b['ci95'][1]:.0%}]", str(b["trials"])),
@@ -301,6 +325,9 @@ def format_summary(summary: dict) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append(f"paired over the same {p['episodes']} episodes: {summary['agent']} - base GMM = "
+                 f"{100 * p['diff']:+.0f} points [{100 * p['ci95'][0]:+.0f}, {100 * p['ci95'][1]:+.0f}] "
+                 f"({p['agent_only']} solved by {summary['agent']} only, {p['base_only']} by the GMM only)")
     lines.append(f"{summary['env']}, noise {summary['noise']} m, sensor {'on' if summary['sensor'] else 'off'}; "
                  f"{summary['interactions']} interactions, {summary['env_steps']} env steps, "
                  f"{summary['wall_s']:.0f} s on {summary['device']}")

@@ -151,11 +151,11 @@ class _Batched:
         out = dict(out_shardings=self.sharding)
 
         def start(seed, settings):
-            k_init, k_demo, k_eval, k_base, k_final = jax.random.split(jax.random.key(seed), 5)
+            k_init, k_demo, k_eval, k_final = jax.random.split(jax.random.key(seed), 4)  # as run.run's
             ts = program.init(k_init, settings)
             if program.add_demos is not None:
                 ts = program.add_demos(ts, k_demo)
-            return ts, {"eval": k_eval, "base": k_base, "final": k_final}
+            return ts, {"eval": k_eval, "final": k_final}
 
         def evaluate(batch):
             def one(agent, key, first, base, settings):
@@ -225,7 +225,7 @@ def _run_group(batched: _Batched, cell: sweep.Cell, runs: list[sweep.Run], size:
             if diverged[i] is None:
                 records[i].append(rec)
 
-    base = batched.evaluate(ts.agent, keys["base"], cfg.final_eval_episodes, ts.settings, base=True,
+    base = batched.evaluate(ts.agent, keys["final"], cfg.final_eval_episodes, ts.settings, base=True,
                             batch=cfg.final_batch)
     log([{"kind": "baseline", "decisions": 0, "env_steps": 0, **b} for b in base])
     decisions, steps_before = 0, np.zeros(size, np.int64)
@@ -283,8 +283,8 @@ def _write_run(d: Path, r: sweep.Run, records: list[dict], final: dict, base: di
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
         "interactions": decisions, "env_steps": env_steps,
-        "final": final if diverged is None else None,
-        "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
+        **(run_lib.final_summary(final, base) if diverged is None else
+           {"final": None, "base_gmm": {k: base[k] for k in run_lib.SUMMARY_KEYS}, "paired": None}),
         "diverged": diverged, "values": r.values, "model": envs.model_digest(cfg.env),
         # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
         # previous cell ran (with compile_ahead) or, for the first cell, before
@@ -307,7 +307,7 @@ def _write_cell_summary(out: Path, cell: sweep.Cell) -> None:
     done = [x["success"] for x in rows if x["success"] is not None]
     summary = {"cell": cell.name, "runs": rows, "done": len(rows), "of": len(cell.runs),
                "mean_success": float(np.mean(done)) if done else None,
-               "std_success": float(np.std(done)) if done else None}
+               "std_success": float(np.std(done, ddof=1)) if len(done) > 1 else None}
     d = out / "cells" / cell.name
     d.mkdir(parents=True, exist_ok=True)
     (d / "summary.json").write_text(json.dumps(summary, indent=2))

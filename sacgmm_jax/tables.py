@@ -2,7 +2,8 @@
 
 Reads the runs' summary.json and metrics.jsonl under out_dir/cells/ and writes out_dir/table.md
 and out_dir/curves.png. Success is the final evaluation's (final_eval_episodes trials per run),
-as mean +- std over the runs of an entry (the seeds). Layouts (a spec's `table`):
+as mean +- sample std (ddof 1) over the runs of an entry (the seeds), with the mean paired
+difference to the base GMM on the same episodes (+- its sample std over seeds). Layouts (a spec's `table`):
   table1  models x {peg, lever}                          (paper Table I)
   table2  models x env x {no noise, noise} x {no sensor, sensor}   (Table II)
   table3  (model, reward, interactions) x env            (Table III)
@@ -66,12 +67,22 @@ def load(out: Path, cells) -> list[dict]:
     return runs
 
 
+def mean_std(values) -> str:
+    """'m ± s' in percent: mean and sample std (ddof 1; '-' for one value) of fractions."""
+    v = 100 * np.asarray(values, float)
+    sd = f"{np.std(v, ddof=1):.0f}" if len(v) > 1 else "-"
+    return f"{np.mean(v):.0f} ± {sd}"
+
+
 def _stats(runs: list[dict]) -> str:
-    ok = [r["summary"]["final"]["success"] for r in runs if r["summary"]["final"] is not None]
-    bad = len(runs) - len(ok)
-    if not ok:
+    done = [r["summary"] for r in runs if r["summary"]["final"] is not None]
+    bad = len(runs) - len(done)
+    if not done:
         return f"diverged ({bad})" if bad else "-"
-    text = f"{100 * np.mean(ok):.0f} ± {100 * np.std(ok):.0f}% (n={len(ok)})"
+    text = f"{mean_std([s['final']['success'] for s in done])}% (n={len(done)})"
+    paired = [s["paired"]["diff"] for s in done if s.get("paired") and s["agent"] != "gmm"]
+    if len(paired) == len(done):
+        text += f", vs GMM {'+' if np.mean(paired) >= 0 else ''}{mean_std(paired)}"
     return text + (f", {bad} diverged" if bad else "")
 
 
@@ -158,13 +169,16 @@ def _layout(table: str, runs: list[dict], planned: list | None = None):
 
 def _run_list(runs: list[dict]) -> str:
     # build: the cell's env, skill and compiles, done while the cell before it ran ("-": not recorded)
-    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Interactions | Env steps | Group wall (s) | Cell build (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Paired diff [95% CI] | Interactions | Env steps | "
+             "Group wall (s) | Cell build (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in runs:
         s, f = r["summary"], r["summary"]["final"]
         succ = "diverged" if f is None else f"{100 * f['success']:.0f}% ({f['successes']}/{f['trials']})"
         ci = "" if f is None else f"[{100 * f['ci95'][0]:.0f}, {100 * f['ci95'][1]:.0f}]%"
-        lines.append(f"| {r['cell']} | {r['run']} | {succ} | {ci} | {100 * s['base_gmm']['success']:.0f}% | "
+        p = s.get("paired")
+        pd = "-" if not p else f"{100 * p['diff']:+.0f} [{100 * p['ci95'][0]:+.0f}, {100 * p['ci95'][1]:+.0f}]"
+        lines.append(f"| {r['cell']} | {r['run']} | {succ} | {ci} | {100 * s['base_gmm']['success']:.0f}% | {pd} | "
                      f"{s['interactions']} | {s['env_steps']} | {s['wall_s']:.0f} | "
                      f"{'-' if s.get('build_s') is None else format(s['build_s'], '.0f')} |")
     return "\n".join(lines)

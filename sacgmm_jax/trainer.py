@@ -109,6 +109,15 @@ class TrainConfig:
     def decisions_per_chunk(self) -> int:
         return self.num_envs * self.chunk_iterations
 
+    @property
+    def buffer_rows(self) -> int:
+        """Replay slots allocated: buffer_capacity, or fewer where the run never stores that many
+        (its chunks' decisions plus sac's demo steps); sampling depends on the filled size only,
+        so the cut changes nothing but memory."""
+        stored = math.ceil(self.interactions / self.decisions_per_chunk) * self.decisions_per_chunk
+        demo_rows = self.demo_episodes * self.episode_steps if self.agent == "sac" else 0
+        return min(self.buffer_capacity, stored + demo_rows)
+
     def env_overrides(self) -> dict:
         return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
                 "episode_steps": self.episode_steps, "image_size": self.image_size,
@@ -199,7 +208,7 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         spec_obs = obs_spec()
         agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1),
                                None if settings is None else settings.hparams)
-        buffer = replay.init(cfg.buffer_capacity, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
+        buffer = replay.init(cfg.buffer_rows, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
         zero = jnp.zeros((), jnp.int32)
         return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings)
 

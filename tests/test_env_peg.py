@@ -76,7 +76,7 @@ def test_structure_shapes_and_vmap(env, fns, states):
     assert jax.tree.structure(one) == jax.tree.structure(stepped)
     for k, s in spec.items():
         assert states.obs[k].shape == (B, *s.shape) and states.obs[k].dtype == s.dtype
-    assert spec["image"].shape == (2, 64, 64)
+    assert spec["image"].shape == (6, 64, 64)
     assert states.reward.dtype == jnp.float32 and states.terminated.shape == (B,)
     # every env of the batch gets its own board position and start pose
     assert len({tuple(np.round(t, 6)) for t in np.asarray(states.info["target_true"])}) == B
@@ -230,15 +230,18 @@ def _in_contact(state):
     return np.asarray(jnp.min(state.data._impl.contact.dist, axis=-1) < 0)
 
 
-def test_tactile_blank_in_free_space(fns, states, contact_rollout):
-    """Zero until the first contact, while the gripper accelerates, cruises and brakes."""
-    image = fns[2]
-    assert np.all(np.asarray(states.obs["image"]) == 0)
+def test_tactile_blank_in_free_space(env, fns, states, contact_rollout):
+    """Until the first contact, while the gripper accelerates, cruises and brakes: pressure and
+    shear within 0.2 mm of none (the peg lags in its mount while the gripper accelerates, as a
+    held object drags a real gel; a jam moves it by millimetres)."""
+    image, blank = fns[2], env.sensor.blank
+    assert blank.shape == (6, 64, 64) and np.all(np.abs(np.asarray(states.obs["image"]) - blank) < 1e-5)
     touched, free = np.zeros(B, bool), 0
     for s in contact_rollout[1:30]:
         touched |= _in_contact(s)
         img = np.asarray(image(s))
-        assert np.all(img[~touched] == 0)
+        assert np.all(img[~touched][:, :2] < 0.2e-3 / env.sensor.scale)
+        assert np.all(np.abs(img[~touched][:, 2:] - 0.5) < 0.2e-3 / (2 * env.sensor.shear_scale))
         free += (~touched).sum()
     assert free >= 40
 
@@ -247,15 +250,50 @@ def test_tactile_sees_rim_contact_and_its_side(fns, contact_rollout):
     assert np.asarray(contact_rollout[-1].metrics["success"]).tolist() == [1, 0, 0, 0]
     img = np.mean([np.asarray(fns[2](s)) for s in contact_rollout[-20::5]], axis=0)
     assert img.min() >= 0 and img.max() <= 1
+    press = img[:, :2]
     for k in (1, 2, 3):  # jammed on the rim
-        assert (img[k] > 0.25).sum() > 100
-    # the +x and -x pushes are mirror images of each other along the pad's x axis
-    differ, mirrored = np.abs(img[1] - img[2]).mean(), np.abs(img[1] - img[2][..., ::-1]).mean()
+        assert (press[k] > 0.25).sum() > 100
+    # the +x and -x pushes are mirror images of each other along the pad's x axis, in pressure
+    # and in shear (the lateral drag and the pivot change sign)
+    differ, mirrored = np.abs(press[1] - press[2]).mean(), np.abs(press[1] - press[2][..., ::-1]).mean()
     assert differ > 0.02 and differ > 2 * mirrored
+    shear_u = img[:, [2, 4]] - 0.5
+    assert np.sign(shear_u[1].mean()) == -np.sign(shear_u[2].mean()) and abs(shear_u[1].mean()) > 0.02
     # the +y push moves the peg toward one pad: that pad is pressed, the other relieved, so the
     # two channels differ (an absolute-difference image showed both alike and hid the side)
-    pressed = img[3].reshape(2, -1).sum(-1)
+    pressed = press[3].reshape(2, -1).sum(-1)
     assert pressed.max() > 2 * pressed.min(), pressed
+
+
+def _pivot_from_shear(env, img):
+    """The in-plane rotation (rad) of a rigid motion fitted to pad 0's shear field: du = t_u - w v,
+    dv = t_v + w u over the taxels that held the peg at grasp time and are not clipped."""
+    sensor = env.sensor
+    held = ~np.isnan(sensor.contact[0, :, 0])
+    u, v = (sensor.origins[0] @ sensor.axes[0].T).T
+    du, dv = ((img[2:4].reshape(2, -1) - 0.5) * 2 * sensor.shear_scale)
+    ok = held & (np.abs(du) < 0.99 * sensor.shear_scale) & (np.abs(dv) < 0.99 * sensor.shear_scale)
+    one, zero = np.ones(ok.sum()), np.zeros(ok.sum())
+    a = np.block([[one[:, None], zero[:, None], -v[ok][:, None]], [zero[:, None], one[:, None], u[ok][:, None]]])
+    return np.linalg.lstsq(a, np.concatenate([du[ok], dv[ok]]), rcond=None)[0][2]
+
+
+def test_tactile_shear_shows_the_size_of_the_error(env, fns, states):
+    """Jammed on the rim 10 and 20 mm off in x (the same side), the peg pivots the opposite way
+    in the pads (the rim's push has a moment arm that changes with the offset): the shear field's
+    fitted rotation follows the mount's, so the image carries the size of the error."""
+    _, step, image = fns
+    offsets = jnp.array([[0.010, 0.0, -0.03], [0.020, 0.0, -0.03], [-0.010, 0.0, -0.03], [-0.020, 0.0, -0.03]])
+    s = _rollout(step, states, states.info["target_true"] + offsets, 90, jnp.ones(B, bool))[-1]
+    assert not np.any(np.asarray(s.metrics["success"]))
+    img = np.asarray(image(s))
+    fitted = np.array([_pivot_from_shear(env, img[k]) for k in range(B)])
+    mount = np.asarray(s.data.qpos[:, env.mount_qpos[4]])                 # ry: about the pads' normal
+    assert np.all(np.abs(mount) > 0.005), mount
+    assert np.sign(mount[0]) != np.sign(mount[1]) and np.sign(mount[2]) != np.sign(mount[3]), mount
+    np.testing.assert_allclose(np.abs(fitted), np.abs(mount), rtol=0.25, atol=0.003)
+    agree = np.sign(fitted) == np.sign(mount)   # one sign convention for all four (pad 0's normal)
+    assert agree.all() or not agree.any(), (fitted, mount)
 
 
 def test_image_every_refreshes_on_schedule(contact_rollout):
@@ -266,15 +304,15 @@ def test_image_every_refreshes_on_schedule(contact_rollout):
     step = jax.jit(lambda s: env2.step(s, jnp.array([0.0, 0.0, -0.05])))
     odd = step(stale)
     even = step(odd)
-    assert int(odd.info["step"]) == 71 and not np.any(np.asarray(odd.obs["image"]))
-    np.testing.assert_array_equal(even.obs["image"], env2.sensor_image(even))
+    assert int(odd.info["step"]) == 71 and not np.any(np.asarray(odd.obs["image"]))  # still the stale zeros
+    np.testing.assert_allclose(even.obs["image"], env2.sensor_image(even), atol=1e-6)  # jit vs eager: 1 ulp
     assert np.any(np.asarray(even.obs["image"]) > 0.5)
 
 
 def test_sensor_off_gives_zeros(states):
     off = envs.make("peg", sensor=False)
     img = off.sensor_image(jax.tree.map(lambda x: x[0], states))
-    assert img.shape == (2, 64, 64) and not np.any(np.asarray(img))
+    assert img.shape == (6, 64, 64) and not np.any(np.asarray(img))
 
 
 # --- demos ----------------------------------------------------------------------------------

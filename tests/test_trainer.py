@@ -62,6 +62,22 @@ def test_gmm_agent_only_evaluates(skill, tmp_path):
     summary = run_lib.run(cfg, tmp_path, progress=False,
                           program=trainer.build(cfg, envs.make("lever", **cfg.env_overrides()), skill))
     assert summary["interactions"] == 0 and summary["final"]["trials"] == cfg.final_eval_episodes
+    # the base GMM runs the final evaluation's episodes: for the GMM agent the two are one
+    assert summary["final"] == summary["base_gmm"]
+    assert summary["paired"] == {"diff": 0.0, "ci95": [0.0, 0.0], "agent_only": 0, "base_only": 0,
+                                 "episodes": cfg.final_eval_episodes}
+
+
+def test_paired_difference_against_its_closed_form():
+    agent = np.array([1, 1, 0, 1, 0, 1, 1, 0, 1, 1])
+    base = np.array([0, 1, 0, 0, 0, 1, 0, 1, 1, 0])
+    p = run_lib.paired_difference(agent, base)
+    d = agent - base                       # +1 x4, -1 x1, 0 x5
+    half = 1.96 * np.std(d, ddof=1) / np.sqrt(10)
+    assert p["diff"] == pytest.approx(0.3) and p["ci95"] == pytest.approx([0.3 - half, 0.3 + half])
+    assert (p["agent_only"], p["base_only"], p["episodes"]) == (4, 1, 10)
+    with pytest.raises(ValueError, match="equal-length"):
+        run_lib.paired_difference(agent, base[:5])
 
 
 def test_every_agents_baseline_is_the_gmm(skill):
@@ -170,7 +186,7 @@ def test_time_aware_state_and_time_limit_terminal(skill, time_aware):
     n = int(ts.buffer.size)
     b = jax.device_get(ts.buffer.data)
     state, nxt = b.obs["state"][:n], b.next_obs["state"][:n]
-    assert state.shape[-1] == 6 + time_aware
+    assert state.shape[-1] == 3 + time_aware  # the pose relative to the observed target (+ the clock)
     truncated, terminated = b.truncated[:n], b.terminated[:n]
     assert truncated.any()  # 8-step episodes, 4-step windows, 12 steps per env
     if time_aware:

@@ -12,12 +12,16 @@
 
   <default>
     <geom contype="0" conaffinity="0"/>
-    <!-- Grasp compliance: 4000 N/m and 8 N m/rad, overdamped, so jams do not rattle. -->
+    <!-- Grasp compliance: 4000 N/m, 1 N m/rad about the horizontal axes (the gel lets a held peg
+         pivot) and 8 N m/rad about the vertical, overdamped, so jams do not rattle. -->
     <default class="mount_t">
       <joint stiffness="4000" damping="120"/>
     </default>
     <default class="mount_r">
       <joint stiffness="8" damping="0.3"/>
+    </default>
+    <default class="mount_pivot">
+      <joint stiffness="1" damping="0.3"/>
     </default>
     <default class="board">
       <geom type="box" group="2" material="board"/>
@@ -70,8 +74,8 @@
         <joint name="mx" type="slide" axis="1 0 0" class="mount_t"/>
         <joint name="my" type="slide" axis="0 1 0" class="mount_t"/>
         <joint name="mz" type="slide" axis="0 0 1" class="mount_t"/>
-        <joint name="rx" type="hinge" axis="1 0 0" class="mount_r"/>
-        <joint name="ry" type="hinge" axis="0 1 0" class="mount_r"/>
+        <joint name="rx" type="hinge" axis="1 0 0" class="mount_pivot"/>
+        <joint name="ry" type="hinge" axis="0 1 0" class="mount_pivot"/>
         <joint name="rz" type="hinge" axis="0 0 1" class="mount_r"/>
         <geom name="peg" type="box" pos="0 0 -0.035" size="0.025 0.025 0.04" group="3" material="peg" mass="0.1"/>
       </body>
