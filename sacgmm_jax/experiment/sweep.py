@@ -152,11 +152,11 @@ class _Batched:
         out = dict(out_shardings=self.sharding)
 
         def start(seed, settings):
-            k_init, k_demo, k_eval, k_base, k_final = jax.random.split(jax.random.key(seed), 5)
+            k_init, k_demo, k_eval, k_final = jax.random.split(jax.random.key(seed), 4)  # as run.run's
             ts = program.init(k_init, settings)
             if program.add_demos is not None:
                 ts = program.add_demos(ts, k_demo)
-            return ts, {"eval": k_eval, "base": k_base, "final": k_final}
+            return ts, {"eval": k_eval, "final": k_final}
 
         def evaluate(batch):
             def one(agent, key, first, base, settings):
@@ -241,7 +241,7 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
     del settings
     group = _Group(batched, len(runs), keys)
     records: list[list[dict]] = [[] for _ in runs]
-    base = group.evaluate(ts, keys["base"], cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
+    base = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
     for i in range(len(runs)):
         records[i].append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base[i]})
 
@@ -279,8 +279,8 @@ def _write_run(d: Path, r: sweep_spec.Run, records: list[dict], final: dict, bas
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
         "interactions": decisions, "env_steps": env_steps,
-        "final": final if diverged is None else None,
-        "base_gmm": {k: base[k] for k in ("success", "successes", "trials", "ci95", "return")},
+        **(run_lib.final_summary(final, base) if diverged is None else
+           {"final": None, "base_gmm": {k: base[k] for k in run_lib.SUMMARY_KEYS}, "paired": None}),
         "diverged": diverged, "values": r.values, "model": envs.model_digest(cfg.env),
         # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
         # previous cell ran (with compile_ahead) or, for the first cell, before
@@ -303,7 +303,7 @@ def _write_cell_summary(out: Path, cell: sweep_spec.Cell) -> None:
     done = [x["success"] for x in rows if x["success"] is not None]
     summary = {"cell": cell.name, "runs": rows, "done": len(rows), "of": len(cell.runs),
                "mean_success": float(np.mean(done)) if done else None,
-               "std_success": float(np.std(done)) if done else None}
+               "std_success": float(np.std(done, ddof=1)) if len(done) > 1 else None}
     d = out / "cells" / cell.name
     d.mkdir(parents=True, exist_ok=True)
     (d / "summary.json").write_text(json.dumps(summary, indent=2))
