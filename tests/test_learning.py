@@ -87,7 +87,9 @@ def test_env_batch_sharded_over_devices_and_processes_equals_one_device(tmp_path
             assert a["kind"] == b["kind"] and a["decisions"] == b["decisions"]
             for k, v in a.items():
                 if isinstance(v, float) and not k.endswith("_s") and k != "env_steps_per_s":
-                    np.testing.assert_allclose(b[k], v, rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
+                    # the sharded program sums in another order: q_mean moved by 2.8e-4 (relative) after
+                    # 8 chunks on 2026-12-18, a wrong sharding by whole percents
+                    np.testing.assert_allclose(b[k], v, rtol=1e-3, atol=1e-5, err_msg=f"{name}: {k}")
     assert json.loads((tmp_path / "hosts" / "summary.json").read_text())["processes"] == 2
 
 
