@@ -241,7 +241,7 @@ def write(spec, cells, out: Path) -> str:
     walls = {(r["cell"], r["summary"]["group"]): r["summary"]["wall_s"] for r in runs}  # runs of a group share it
     md = "\n\n".join([
         f"# Sweep {spec.name}",
-        f"Final success over each run's final evaluation, mean ± std over runs (seeds); "
+        f"Final success over each run's final evaluation, mean ± sample std over runs (seeds), and the mean ± std of each run's paired difference to the base GMM on the same episodes; "
         f"[paper X%] is the paper's number for that entry. {len(runs)} runs in {len(cells)} cells, "
         f"{sum(walls.values()):.0f} s of group wall time on {', '.join(devices)}.",
         table,
