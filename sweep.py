@@ -12,15 +12,15 @@ are skipped. Axes and cells: sacgmm_jax/experiment/sweep_spec.py; memory splitti
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import yaml
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                                allow_abbrev=False)
+def _parser():
+    from sacgmm_jax.experiment import cli
+
+    p = cli.Parser(description=__doc__)
     p.add_argument("spec", help="sweep spec YAML (configs/sweeps/*.yaml)")
     p.add_argument("--out", help="output directory (default results/<spec name>)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -33,6 +33,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reuse", action="append", default=[], metavar="DIR",
                    help="another sweep's output directory (repeatable): its finished runs with the same "
                         "config are copied in instead of run again (Table I's runs are in Table II's)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="delete the sweep's outputs in --out (spec.yaml, cells/, table.md, curves.png) and start again; "
+                        "without it a sweep resumes, skipping its finished runs")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
@@ -42,44 +45,50 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _yaml_value(text: str, what: str):
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ValueError(f"{what}: {text!r} is not a YAML value ({getattr(e, 'problem', None) or e})") from None
+
+
 def main(argv: list[str] | None = None) -> int:
+    from sacgmm_jax.experiment import cli
+
     parser = _parser()
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    overrides = {}
-    for item in args.set:
-        key, eq, value = item.partition("=")
-        if not eq:
-            parser.error(f"--set expects KEY=VALUE, got {item!r}")
-        overrides[key.strip()] = yaml.safe_load(value)
-    only: dict[str, list] = {}
-    for item in args.only:
-        axis, eq, values = item.partition("=")
-        if not eq or not values:
-            parser.error(f"--only expects AXIS=V1[,V2...], got {item!r}")
-        only.setdefault(axis.strip(), []).extend(yaml.safe_load(v) for v in values.split(","))
-    import jax
 
-    from sacgmm_jax.experiment import distributed
+    def body() -> int:
+        overrides = {}
+        for item in args.set:
+            key, eq, value = item.partition("=")
+            if not eq:
+                parser.error(f"--set expects KEY=VALUE, got {item!r}")
+            overrides[key.strip()] = _yaml_value(value, f"--set {key.strip()}")
+        only: dict[str, list] = {}
+        for item in args.only:
+            axis, eq, values = item.partition("=")
+            if not eq or not values:
+                parser.error(f"--only expects AXIS=V1[,V2...], got {item!r}")
+            only.setdefault(axis.strip(), []).extend(_yaml_value(v, f"--only {axis.strip()}") for v in values.split(","))
+        import jax
 
-    try:
+        from sacgmm_jax.experiment import distributed, sweep, sweep_spec
+
         distributed.initialize_from_flags(args)
-    except ValueError as e:
-        parser.error(str(e))
-    from sacgmm_jax.experiment import sweep, sweep_spec
-
-    try:
         spec = sweep_spec.SweepSpec.load(args.spec, overrides)
         out = args.out or f"results/{spec.name}"
         result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
-                                     only=only, compile_ahead=args.compile_ahead, reuse=args.reuse)
-    except ValueError as e:
-        parser.error(str(e))
-    if not distributed.is_main():
+                                 only=only, compile_ahead=args.compile_ahead, reuse=args.reuse,
+                                 overwrite=args.overwrite)
+        if not distributed.is_main():
+            return 0
+        print(f"sweep {spec.name}: {result['runs']} runs in {result['cells']} cells "
+              f"({result['skipped']} already done), {result['wall_s']:.0f} s on {jax.device_count()} x {jax.devices()[0]}")
+        print(f"outputs in {out}/ (table.md, curves.png, cells/)")
         return 0
-    print(f"sweep {spec.name}: {result['runs']} runs in {result['cells']} cells "
-          f"({result['skipped']} already done), {result['wall_s']:.0f} s on {jax.device_count()} x {jax.devices()[0]}")
-    print(f"outputs in {out}/ (table.md, curves.png, cells/)")
-    return 0
+
+    return cli.main_of(body)
 
 
 if __name__ == "__main__":

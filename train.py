@@ -3,25 +3,31 @@
     python train.py --env lever --num-envs 64
     python train.py --env peg --agent resgmm --noise 0 --no-sensor --out runs/peg_resgmm
     python train.py --config configs/my.yaml --sac.actor_lr 1e-4 --delta.mean_scale 0.02
+    python train.py --env lever --demos my_demos.npz
 
 Defaults come from the typed `TrainConfig`, then `configs/envs/<env>.yaml`, then
 `configs/agents/<agent>.yaml`, then `--config FILE`, then flags. Every config key is a flag
-(`--sac.batch_size 128`, or `--set sac.batch_size=128`).
+(`--sac.batch_size 128`, or `--set sac.batch_size=128`); the list is at the end of --help.
+
+The output directory belongs to one run: a second command on it stops with an error while the
+first runs; repeating a finished or killed run's command is an error unless it says --resume
+(continue from the newest checkpoint) or --overwrite (delete the run's outputs and start again).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 SHORT = {  # flag -> config key
     "env": "env", "agent": "agent", "num_envs": "num_envs", "seed": "seed", "steps": "interactions",
-    "noise": "noise", "reward": "reward",
+    "noise": "noise", "reward": "reward", "demos": "demos",
 }
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                                allow_abbrev=False)
+def _parser():
+    from sacgmm_jax.experiment import cli
+    from sacgmm_jax.refine.trainer import TrainConfig
+
+    p = cli.Parser(description=__doc__, epilog=cli.config_help(TrainConfig()))
     p.add_argument("--env", help="peg | lever | door")
     p.add_argument("--agent", help="sacgmm | resgmm | sac | gmm")
     p.add_argument("--num-envs", dest="num_envs", help="parallel environments")
@@ -29,11 +35,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", help="interactions: SAC decisions stored (env steps for sac/resgmm)")
     p.add_argument("--noise", help="std (m) of the observed-target noise; 0 = noise-free ablation")
     p.add_argument("--reward", help="sparse | dense")
+    p.add_argument("--demos", metavar="FILE", help="fit the skill to these demonstrations (.npz / .csv; "
+                   "sacgmm_jax/refine/demo_file.py) instead of the env's scripted expert")
     p.add_argument("--no-sensor", dest="no_sensor", action="store_true", help="sensor-free ablation")
     p.add_argument("--config", action="append", default=[], help="YAML file of config keys (repeatable)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key")
     p.add_argument("--out", help="output directory (default runs/<env>_<agent>_s<seed>)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="delete the run in --out (its outputs only) and start again")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     from sacgmm_jax.experiment import distributed
 
@@ -86,24 +95,24 @@ def parse(argv: list[str]):
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg, args = parse(sys.argv[1:] if argv is None else argv)
-    from sacgmm_jax.experiment import distributed, run as run_lib
+    from sacgmm_jax.experiment import cli
 
-    try:
+    def body() -> int:
+        cfg, args = parse(sys.argv[1:] if argv is None else argv)
+        from sacgmm_jax.experiment import distributed, run as run_lib
+
         distributed.initialize_from_flags(args)
-    except ValueError as e:
-        _parser().error(str(e))
+        out = args.out or f"runs/{cfg.env}_{cfg.agent}_s{cfg.seed}"
+        summary = run_lib.run(cfg, out, resume=args.resume, overwrite=args.overwrite,
+                              progress=not args.no_progress)
+        if distributed.is_main():
+            print(run_lib.format_summary(summary))
+            print(f"outputs in {out}/ (metrics.jsonl, success.png, summary.json)")
+        return 0
 
-    out = args.out or f"runs/{cfg.env}_{cfg.agent}_s{cfg.seed}"
-    try:
-        summary = run_lib.run(cfg, out, resume=args.resume, progress=not args.no_progress)
-    except run_lib.TrainingDiverged as e:
-        print(f"error: training diverged: {e}", file=sys.stderr)
-        return 1
-    if distributed.is_main():
-        print(run_lib.format_summary(summary))
-        print(f"outputs in {out}/ (metrics.jsonl, success.png, summary.json)")
-    return 0
+    from sacgmm_jax.experiment.run import TrainingDiverged
+
+    return cli.main_of(body, diverged=(TrainingDiverged,))
 
 
 if __name__ == "__main__":

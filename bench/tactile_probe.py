@@ -24,13 +24,16 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import envs  # noqa: E402
 import train  # noqa: E402
 from sacgmm_jax.refine import agents, skill_fit as skill_lib  # noqa: E402
 from sacgmm_jax.rl import autoencoder as ae  # noqa: E402
-from sacgmm_jax.experiment import run  # noqa: E402
+from sacgmm_jax.experiment import caches, run  # noqa: E402
+from sacgmm_jax.refine import trainer  # noqa: E402
 from sensor_probe import fit_regressor  # noqa: E402
 
 
@@ -89,10 +92,19 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--json", default=None)
     p.add_argument("--save", default=None, help="also write the collected samples (npz)")
+    p.add_argument("--env-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="an env config field (e.g. tactile_shear_scale=1e-3), to compare sensor variants")
     args = p.parse_args()
     cfg, _ = train.parse(["--env", args.env, "--agent", "gmm"])
+    extra = {}
+    for item in args.env_set:
+        key, _, value = item.partition("=")
+        extra[key] = yaml.safe_load(value)
     t0 = time.perf_counter()
-    program = run.prepare(cfg)
+    env = envs.make(cfg.env, **{**cfg.env_overrides(), **extra})
+    demos = run.load_demos(env, cfg)
+    skill = caches.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
+    program = trainer.build(cfg, env, skill)
     data = collect(program, args.episodes, args.decisions)
     if args.save:
         np.savez_compressed(args.save, **data)
@@ -108,7 +120,7 @@ def main() -> None:
     test_ep = ep_id % 5 == 0  # 20% of episodes held out
     idx_fit = np.flatnonzero(live & ~test_ep)
     sd = data["error"][idx_fit].std(0)
-    result = {"env": args.env, "episodes": args.episodes, "decisions": args.decisions, "steps": args.steps, "noise_std_mm": (1000 * sd).round(2).tolist(),
+    result = {"env": args.env, "env_set": extra, "episodes": args.episodes, "decisions": args.decisions, "steps": args.steps, "noise_std_mm": (1000 * sd).round(2).tolist(),
               "live_decisions": int(live.sum()), "contact_fraction_of_live": round(float(contact[live].mean()), 3)}
     per_decision = [round(float(contact[live & (data["decision"] == t)].mean()), 3) for t in range(args.decisions)]
     result["contact_fraction_by_decision"] = per_decision

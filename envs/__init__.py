@@ -4,6 +4,14 @@
 `state = env.step(state, action)`. `REGISTRY` below is the table of names; `register` adds one
 (a test env, say).
 """
+import contextlib as _contextlib
+import io as _io
+
+# MJX prints "Failed to import warp" twice when warp-lang is absent; these envs use MJX's JAX
+# implementation, which needs no warp, so the first import of mujoco.mjx is kept quiet.
+with _contextlib.redirect_stdout(_io.StringIO()):
+    from mujoco import mjx as _mjx  # noqa: F401
+
 from envs.base import EnvConfig, MjxEnv, State, make, model_digest, names, register
 from envs.door import DoorConfig, DoorEnv
 from envs.lever import LeverConfig, LeverEnv

@@ -1,13 +1,76 @@
-"""Functional MJX environment interface shared by the peg, lever and door tasks.
+"""Functional MJX environment interface shared by the peg, lever and door tasks, and your own.
 
 In the style of mujoco_playground: an env object holds only static things (the compiled
 model, config, ids); `reset(key) -> State` and `step(state, action) -> State` are pure, so
 they batch with `vmap` and run inside `jit` / `lax.scan`.
+
+Your own task (a worked one: `examples/button/`; the smallest, without physics:
+`tests/point_env.py`). `train.py --env package.module:factory` (and `make`, sweep specs'
+`env:`) imports `package.module` (from the repository root, where train.py runs) and calls
+`factory(config=None, **overrides) -> env`: the env class itself, or a function that builds
+one. `model_digest` reads `xml_name` and `assets` off the factory (a class has them; set them
+on a function) so a sweep reruns a run made on an edited scene. Subclassing `MjxEnv` gives the
+MJCF loading (`assets / xml_name`), `physics` and `observation_spec`; any object with the
+attributes below works. The trainer uses only these:
+
+- `config_class` / `env.config`: a frozen dataclass subclassing `EnvConfig`, built with
+  `replace_config` (unknown keys raise ValueError naming the valid ones). The trainer reads
+  `ctrl_dt` (s per control step: demo velocities are pose differences / ctrl_dt, demo files are
+  resampled to it), `episode_steps` (the time limit; the SAC state holds the fraction left),
+  `max_speed` (m/s: the sac agent's action x max_speed is its velocity, the expert's velocity
+  / max_speed its stored action), and passes `target_noise` (m, per-axis std of the
+  observation error), `sensor` (False: the image is all zeros), `image_size` (H = W),
+    reward` ("sparse" | "dense") and `episode_steps` from its own config as overrides, so an
+  env's defaults for those five apply only when it is made directly; a task's own values for
+  them (and any other config key) go in `train.yaml` beside its module, the config layer that
+  `configs/envs/<env>.yaml` is for a built-in env;
+  `camera_fovy` is passed only when set, and needs that field.
+- `action_size = 3`: the action is the TCP's Cartesian velocity (m/s); the skill's pose is 3-D.
+- `image_channels`: C of the sensor image (1 depth, 3 RGB, 2 or 6 tactile).
+- `reset(key, target_noise=None) -> State`, pure in `key` (a jax.random key; all randomness
+  from it). `target_noise` (None: `config.target_noise`) may be a traced () float (a sweep
+  vmaps it): use it in arithmetic only. The noise is drawn once per episode; obs["target"]
+  stays fixed until the next reset.
+- `step(state, action) -> State`, pure; `action` (3,) float32 velocity, which the env clips to
+  `max_speed` (GMR and SAC velocities are not clipped before). The trainer scans it and, once
+  `done`, freezes the state (`jnp.where`) and resets, so what step does after done is unused.
+- the `State` of both (`State` below), with one pytree structure, shape and dtype per leaf for
+  reset and step (they meet in `lax.scan` carries and `jnp.where`): `obs` holds
+  "pose" (3,) float32 TCP position, world frame; "target" (3,) float32 observed target (true
+  target + the episode's noise); "image" (C, H, W) float32 in [0, 1] (step may carry the last
+  one over; the trainer renders with `sensor_image`). `reward` () float32 (not weakly typed).
+  `terminated` () bool: success or failure, no bootstrapping. `truncated` () bool:
+  `info["step"] >= episode_steps` and not terminated. `metrics` dict of () float32, the same
+  keys after reset and step, with "success" 1.0 on a step where the task is achieved (and
+  terminated), else 0.0; the rest are logged only. `info` holds at least "target_true" (3,)
+  the true target and "step" () int32 control steps since reset; never observed. `data` any
+  pytree (the mjx.Data), `key` the env's own key.
+- `sensor_image(state) -> (C, H, W)` float32 in [0, 1] of the current physics, all zeros when
+  `config.sensor` is False; called by the trainer at every SAC decision (so, at a window of 32,
+  once per 32 steps).
+- `expert_action(state, target) -> (3,)` velocity (optional: needed only for the built-in
+  scripted demos, `envs/expert_demos.py`, and the sac agent's demo episodes; not with `--demos
+  FILE`). Given the *true* target it must reach metrics["success"] within episode_steps in most
+  episodes; a demo ends at its first successful step, and the skill's attractor is the demos'
+  mean final pose relative to the target, so a demo that crosses the success line with some
+  speed puts the attractor a little past it.
+- Optional: `mj_model` (keys the demo cache by the compiled scene; physics-free envs have
+  none), `observation_spec`, `physics`, and the rendering hooks of `envs/render.py`.
+
+The noise rule: nothing the agent sees but the image may reveal the observation error
+obs["target"] - info["target_true"]. SAC's state is obs["pose"] - obs["target"] and the clock
+(`sacgmm_jax/refine/agents.py:sac_obs`), so (1) start the robot relative to the *observed*
+target (offset + jitter drawn independently of the noise), as a robot placed by its
+perception would be; (2) place the true target at random in x, y and z: on an axis where it
+never varies, the observed target (and obs["pose"] with it) gives the error outright; (3) check it with the
+regression of `tests/test_noise_leak.py` (`tests/test_example_task.py` runs it on the button).
+What physics tells through the episode (a tip stopped by a surface) is proprioception, not a leak.
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 from pathlib import Path
 from typing import Any, Callable, ClassVar
 from xml.etree import ElementTree
@@ -51,6 +114,9 @@ class State:
         return self.terminated | self.truncated
 
 
+REWARDS = ("sparse", "dense")
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """Settings common to every task. Tasks subclass this with their own fields."""
@@ -70,9 +136,9 @@ class EnvConfig:
         return max(1, round(self.ctrl_dt / self.sim_dt))
 
     def validate(self) -> None:
-        if self.reward not in ("sparse", "dense"):
-            raise ValueError(f"reward must be 'sparse' or 'dense', got {self.reward!r}")
-        if self.target_noise < 0:
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {list(REWARDS)}, got {self.reward!r}")
+        if not self.target_noise >= 0:
             raise ValueError(f"target_noise must be >= 0, got {self.target_noise}")
         if self.image_size < 8:
             raise ValueError(f"image_size must be >= 8, got {self.image_size}")
@@ -102,6 +168,7 @@ class MjxEnv:
 
     config_class: ClassVar[type[EnvConfig]] = EnvConfig
     xml_name: ClassVar[str] = ""
+    assets: ClassVar[Path] = ASSETS      # the folder of xml_name (a task outside envs/ keeps its own)
     image_channels: ClassVar[int] = 1
     action_size: ClassVar[int] = 3
 
@@ -113,7 +180,7 @@ class MjxEnv:
         self.mjx_model = mjx.put_model(self.mj_model)
 
     def _load_model(self) -> mujoco.MjModel:
-        return mujoco.MjModel.from_xml_path(str(ASSETS / self.xml_name))
+        return mujoco.MjModel.from_xml_path(str(self.assets / self.xml_name))
 
     @property
     def dt(self) -> float:
@@ -159,22 +226,41 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _lookup(name: str) -> Callable[..., MjxEnv]:
+    """The factory of a registered name, or of "package.module:factory" (a task outside envs/,
+    imported and registered under that name on first use)."""
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    module, sep, attr = name.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"unknown env {name!r}; valid envs: {names()}, or 'package.module:factory' "
+                         "for a task of your own")
+    try:
+        factory = getattr(importlib.import_module(module), attr)
+    except ImportError as e:
+        raise ValueError(f"env {name!r}: cannot import module {module!r} ({e})") from None
+    except AttributeError:
+        raise ValueError(f"env {name!r}: module {module!r} has no {attr!r}") from None
+    if not callable(factory):
+        raise ValueError(f"env {name!r}: {module}.{attr} is not callable (an env class or factory)")
+    register(name, factory)
+    return factory
+
+
 def model_digest(name: str) -> str | None:
     """First 12 hex digits of the sha256 of env `name`'s MJCF in canonical form (comments and
     layout whitespace dropped); None for an env without one.
 
     Stored with a sweep's finished runs, so a run made on an edited scene is not taken for done."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; valid envs: {names()}")
-    xml = getattr(_REGISTRY[name], "xml_name", "")
+    factory = _lookup(name)
+    xml = getattr(factory, "xml_name", "")
     if not xml:
         return None
-    canonical = ElementTree.canonicalize(from_file=str(ASSETS / xml), strip_text=True)
+    canonical = ElementTree.canonicalize(from_file=str(getattr(factory, "assets", ASSETS) / xml), strip_text=True)
     return hashlib.sha256(canonical.encode()).hexdigest()[:12]
 
 
 def make(name: str, config: EnvConfig | None = None, **overrides) -> MjxEnv:
-    """`make("peg" | "lever" | "door", **overrides)`; unknown names list the valid ones."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; valid envs: {names()}")
-    return _REGISTRY[name](config, **overrides)
+    """`make("peg" | "lever" | "door" | "package.module:factory", **overrides)`; unknown names
+    list the valid ones."""
+    return _lookup(name)(config, **overrides)

@@ -201,7 +201,7 @@ def test_tiny_sweep_writes_its_table(swept):
 
 def test_changed_spec_in_same_out_dir_is_an_error(swept):
     spec = dict(SPEC, base={**BASE, "episode_steps": 20})
-    with pytest.raises(ValueError, match="different config; the spec changed"):
+    with pytest.raises(ValueError, match="different config .*the spec changed"):
         sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), swept["out"], prepare=point_prepare(), progress=False)
 
 
@@ -223,7 +223,7 @@ def test_model_digest_ignores_comments_and_layout(tmp_path, monkeypatch):
     lever = (envs.base.ASSETS / "lever.xml").read_text()
     digest = envs.model_digest("lever")
     assert digest is not None and len(digest) == 12 and digest != envs.model_digest("door")
-    monkeypatch.setattr(envs.base, "ASSETS", tmp_path)
+    monkeypatch.setattr(envs.LeverEnv, "assets", tmp_path)
     (tmp_path / "lever.xml").write_text("<!-- a note -->\n" + lever.replace("\n", "\n\n"))
     assert envs.model_digest("lever") == digest
     (tmp_path / "lever.xml").write_text(lever.replace('size="0.005 0.02 0.025"', 'size="0.005 0.01 0.025"'))

@@ -171,7 +171,7 @@ def test_restoring_a_checkpoint_of_another_structure_names_the_problem(tmp_path)
     checkpoint.save(mngr, 3, {"a": np.zeros(2), "b": np.ones(3)})
     step, back = checkpoint.restore_latest(mngr, {"a": np.ones(2), "b": np.zeros(3)})
     assert step == 3 and np.array_equal(back["b"], np.ones(3))
-    with pytest.raises(ValueError, match=r"checkpoint 3 in .* does not match this training state"):
+    with pytest.raises(ValueError, match=r"no checkpoint in .* reads back as this training state .*3: "):
         checkpoint.restore_latest(mngr, {"a": np.ones(2), "b": np.zeros(3), "c": np.zeros(1)})
 
 

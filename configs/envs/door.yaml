@@ -3,3 +3,5 @@ noise: 0.01
 sensor: true
 reward: sparse
 episode_steps: 300
+# a demo from a file (--demos) must end this close to its target (m): the opened handle ends ~11 cm from its start
+demo_tolerance: 0.15

@@ -3,3 +3,5 @@ noise: 0.01
 sensor: true
 reward: sparse
 episode_steps: 300
+# a demo from a file (--demos) must end this close to its target (m): the lever's end stop is ~6 cm from the handle's start
+demo_tolerance: 0.1

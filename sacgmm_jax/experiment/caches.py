@@ -55,20 +55,30 @@ def _digest(demos: dict, cfg: skill_lib.SkillConfig) -> str:
     return h.hexdigest()[:16]
 
 
+def save_skill(path, skill: skill_lib.Skill) -> None:
+    """Write a fitted skill (its mixture and goal offset) to an .npz file (a path or a binary file)."""
+    np.savez(path, log_priors=np.asarray(skill.gmm.log_priors), means=np.asarray(skill.gmm.means),
+             chol=np.asarray(skill.gmm.chol), goal_offset=np.asarray(skill.goal_offset))
+
+
+def load_skill(path: str | Path) -> skill_lib.Skill:
+    """Read a skill written by `save_skill`."""
+    with np.load(path) as f:
+        return skill_lib.Skill(
+            gmm=gmm_lib.Gmm(jnp.asarray(f["log_priors"]), jnp.asarray(f["means"]), jnp.asarray(f["chol"])),
+            goal_offset=jnp.asarray(f["goal_offset"]),
+        )
+
+
 def fit_skill_cached(key: jax.Array, demos: dict, cfg: skill_lib.SkillConfig, cache_dir: str | Path | None) -> skill_lib.Skill:
     """`fit_skill`, cached on disk by a hash of the demos and the config."""
     if cache_dir is None:
         return skill_lib.fit_skill(key, demos, cfg)[0]
     path = Path(cache_dir) / f"skill_{_digest(demos, cfg)}.npz"
     if path.exists():
-        with np.load(path) as f:
-            return skill_lib.Skill(
-                gmm=gmm_lib.Gmm(jnp.asarray(f["log_priors"]), jnp.asarray(f["means"]), jnp.asarray(f["chol"])),
-                goal_offset=jnp.asarray(f["goal_offset"]),
-            )
+        return load_skill(path)
     skill, _ = skill_lib.fit_skill(key, demos, cfg)
     path.parent.mkdir(parents=True, exist_ok=True)
     with distributed.atomic_write(path) as f:
-        np.savez(f, log_priors=np.asarray(skill.gmm.log_priors), means=np.asarray(skill.gmm.means),
-                 chol=np.asarray(skill.gmm.chol), goal_offset=np.asarray(skill.goal_offset))
+        save_skill(f, skill)
     return skill

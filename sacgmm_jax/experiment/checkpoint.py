@@ -6,6 +6,10 @@ since orbax refuses them, and come back from the template.
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
+import sys
 from pathlib import Path
 
 import jax
@@ -44,21 +48,78 @@ def manager(directory: str | Path, max_to_keep: int = 2) -> ocp.CheckpointManage
     )
 
 
+def steps_on_disk(directory: str | Path) -> list[int]:
+    """The steps of the checkpoints in `directory`, oldest first (a read of the directory, no orbax:
+    nothing is created)."""
+    d = Path(directory)
+    return sorted(int(p.name) for p in d.iterdir() if p.is_dir() and p.name.isdigit()) if d.is_dir() else []
+
+
 def save(mngr: ocp.CheckpointManager, step: int, state) -> None:
     """Write `state` as checkpoint `step` and wait until it is on disk."""
     mngr.save(step, args=ocp.args.StandardSave(_flat(state)))
     mngr.wait_until_finished()
 
 
-def restore_latest(mngr: ocp.CheckpointManager, template):
-    """(step, state) of the newest checkpoint, shaped like `template`; None if there is none."""
-    step = mngr.latest_step()
-    if step is None:
-        return None
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), _flat(template))
+def _quiet_restore(mngr: ocp.CheckpointManager, step: int, abstract: dict) -> dict:
+    """mngr.restore with orbax's own logging of a failed read held back (the caller reports it)."""
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.CRITICAL)
     try:
-        restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
-    except ValueError as e:  # orbax names only leaf indices; say what it means
-        raise ValueError(f"checkpoint {step} in {mngr.directory} does not match this training state "
-                         f"(another config, or saved by an older version of the code): {str(e)[:200]}") from None
-    return step, _unflat(restored, template)
+        with contextlib.redirect_stderr(io.StringIO()):
+            return mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    finally:
+        absl.setLevel(level)
+
+
+def _quiet_closed_loop() -> None:
+    """Drop the "Event loop is closed" RuntimeError that orbax's background loop leaves to the
+    garbage collector after a failed read (printed as a traceback long after the error was
+    handled); every other unraisable exception goes to the hook as before."""
+    hook = sys.unraisablehook
+    if getattr(hook, "_drops_closed_loop", False):
+        return
+
+    def filtered(unraisable):
+        if isinstance(unraisable.exc_value, RuntimeError) and "Event loop is closed" in str(unraisable.exc_value):
+            return
+        hook(unraisable)
+
+    filtered._drops_closed_loop = True
+    sys.unraisablehook = filtered
+
+
+def restore_step(mngr: ocp.CheckpointManager, step: int, template):
+    """The state of checkpoint `step`, shaped like `template`; raises what orbax raises if it
+    does not read back (a damaged file, another structure)."""
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), _flat(template))
+    return _unflat(_quiet_restore(mngr, step, abstract), template)
+
+
+def restore_latest(mngr: ocp.CheckpointManager, template, report=None):
+    """(step, state) of the newest checkpoint that reads back, shaped like `template`; None if
+    there is none. A newer one that does not read (a truncated file, or another structure) is
+    renamed `<step>.damaged` (orbax then ignores it; nothing is deleted), `report(message)`
+    (default: print to stderr) is told, and the one before it is tried. Raises ValueError naming
+    every checkpoint and its problem when none reads."""
+    report = report or (lambda m: print(m, file=sys.stderr))
+    steps = sorted(mngr.all_steps(), reverse=True)
+    if not steps:
+        return None
+    directory = Path(mngr.directory)
+    problems = []
+    _quiet_closed_loop()
+    for i, step in enumerate(steps):
+        try:
+            return step, restore_step(mngr, step, template)
+        except Exception as e:  # orbax raises ValueError, OSError, JSON and tensorstore errors
+            why = " ".join(str(e).split())[:200] or type(e).__name__
+            problems.append(f"{directory / str(step)}: {why}")
+            if i + 1 < len(steps):
+                report(f"checkpoint {step} in {directory} does not read back ({why}); kept as "
+                       f"{step}.damaged, resuming from checkpoint {steps[i + 1]}")
+                (directory / str(step)).rename(directory / f"{step}.damaged")
+                mngr.reload()
+    raise ValueError(f"no checkpoint in {directory} reads back as this training state (damaged files, or saved "
+                     f"by another config or version of the code): " + "; ".join(problems))

@@ -7,6 +7,7 @@ field's type; unknown keys raise a ValueError that lists the valid ones.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,21 @@ def flat_keys(cfg) -> list[str]:
             out += [f"{f.name}.{k}" for k in flat_keys(v)]
         else:
             out.append(f.name)
+    return out
+
+
+def describe(cfg) -> list[tuple[str, str, Any]]:
+    """(dotted key, type name, value) of every overridable key of a config, for --help."""
+    out = []
+    types = _field_types(type(cfg))
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if _is_config(v):
+            out += [(f"{f.name}.{k}", t, x) for k, t, x in describe(v)]
+        else:
+            tp = types[f.name]
+            name = getattr(tp, "__name__", None) if typing.get_origin(tp) is None else None
+            out.append((f.name, name or str(tp).replace("typing.", ""), list(v) if isinstance(v, tuple) else v))
     return out
 
 
@@ -77,7 +93,10 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         if tp is float:
             if isinstance(value, bool):
                 raise ValueError
-            return float(value)
+            f = float(value)
+            if not math.isfinite(f):
+                raise ValueError(f"config key {key!r} expects a finite number, got {value!r}")
+            return f
         if tp is str:
             if not isinstance(value, str):
                 raise ValueError
@@ -87,7 +106,9 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
                 value = [v for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
             elem = args[0] if args else str
             return tuple(_coerce(v.strip() if isinstance(v, str) else v, elem, key) for v in value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError) as e:
+        if "finite" in str(e):
+            raise
         raise ValueError(f"config key {key!r} expects {getattr(tp, '__name__', tp)}, got {value!r}") from None
     return value
 
@@ -130,15 +151,35 @@ def flatten_mapping(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def read_yaml(path: str | Path):
+    """A YAML file's content; a missing, unreadable or malformed file is a ValueError naming it
+    (and the line of a syntax error)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{'file' if not path.exists() else 'not a file:'} {str(path)!r}"
+                         f"{' does not exist' if not path.exists() else ''}")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ValueError(f"{str(path)!r} is not valid YAML{where}: {getattr(e, 'problem', None) or e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read {str(path)!r}: {e}") from None
+
+
 def load_yaml(cfg, path: str | Path):
     """Apply a YAML file's (nested) mapping on top of `cfg`."""
     path = Path(path)
     if not path.exists():
         raise ValueError(f"config file {str(path)!r} does not exist")
-    data = yaml.safe_load(path.read_text()) or {}
+    data = read_yaml(path) or {}
     if not isinstance(data, dict):
         raise ValueError(f"config file {str(path)!r} must hold a mapping, got {type(data).__name__}")
-    return apply_overrides(cfg, flatten_mapping(data))
+    try:
+        return apply_overrides(cfg, flatten_mapping(data))
+    except ValueError as e:
+        raise ValueError(f"config file {str(path)!r}: {e}") from None
 
 
 # The repo's config layers (configs/envs/<env>.yaml, configs/agents/<agent>.yaml), found from
@@ -146,10 +187,21 @@ def load_yaml(cfg, path: str | Path):
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
+def env_layer(env: str) -> Path:
+    """The env's config layer: configs/envs/<env>.yaml, or for a task of your own
+    ("package.module:factory") train.yaml beside its module."""
+    if ":" in env:
+        import importlib
+
+        return Path(importlib.import_module(env.partition(":")[0]).__file__).parent / "train.yaml"
+    return CONFIGS / "envs" / f"{env}.yaml"
+
+
 def resolve(overrides: dict[str, Any], files: tuple[str | Path, ...] = ()):
-    """The one config story of train.py and sweep.py: `TrainConfig()`, then the env's and the
-    agent's YAML layer (env and agent as `overrides` name them, else the defaults), then
-    `files`, then `overrides` (dotted keys; strings from a command line or typed values)."""
+    """The one config story of train.py and sweep.py: `TrainConfig()`, then the env's
+    (`env_layer`) and the agent's YAML layer (env and agent as `overrides` name them, else the
+    defaults), then `files`, then `overrides` (dotted keys; strings from a command line or
+    typed values)."""
     import envs
     from sacgmm_jax.refine.trainer import TrainConfig
 
@@ -158,9 +210,8 @@ def resolve(overrides: dict[str, Any], files: tuple[str | Path, ...] = ()):
     cfg = TrainConfig()
     env = overrides.get("env", cfg.env)
     agent = overrides.get("agent", cfg.agent)
-    if env not in envs.names():
-        raise ValueError(f"unknown env {env!r}; valid envs: {envs.names()}")
-    for path in (CONFIGS / "envs" / f"{env}.yaml", CONFIGS / "agents" / f"{agent}.yaml"):
+    envs.base._lookup(env)   # a registered name, or "package.module:factory" (imported here)
+    for path in (env_layer(env), CONFIGS / "agents" / f"{agent}.yaml"):
         if path.exists():  # a test env has no layer
             cfg = load_yaml(cfg, path)
     for path in files:

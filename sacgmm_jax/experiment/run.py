@@ -5,6 +5,7 @@ same cadence: chunk -> records -> evaluation -> NaN check.
 
 `run(cfg, out_dir)` writes into out_dir:
   config.yaml      the full config of the run
+  skill.npz        the fitted skill it refines (caches.save_skill; deploy.py loads it)
   metrics.jsonl    one record per chunk (kind "train") and per evaluation (kind "eval")
   success.png      evaluation success rate against interactions
   summary.json     final success rate with its 95% interval, and the base GMM's
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -32,12 +34,13 @@ import yaml
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
-from sacgmm_jax.experiment import caches, checkpoint, config as config_lib, distributed
-from sacgmm_jax.refine import trainer
+from sacgmm_jax.experiment import caches, checkpoint, config as config_lib, distributed, rundir
+from sacgmm_jax.refine import demo_file, trainer
+from sacgmm_jax.skill import stability
 
 
 class TrainingDiverged(RuntimeError):
-    """A loss became NaN or inf; the run stopped and kept its last good checkpoint."""
+    """A loss became NaN or inf; the run stopped (its message names the checkpoint kept, if any)."""
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
@@ -65,12 +68,37 @@ def paired_difference(agent: np.ndarray, base: np.ndarray, z: float = 1.96) -> d
             "agent_only": int((d > 0).sum()), "base_only": int((d < 0).sum()), "episodes": n}
 
 
-def prepare(cfg: trainer.TrainConfig, demos: dict | None = None) -> trainer.Program:
-    """Env, demos, skill and the compiled program for `cfg`."""
+def load_demos(env, cfg: trainer.TrainConfig) -> dict:
+    """The demos a run fits its skill to: `cfg.demos`'s file in the env's control rate, else the
+    env's scripted expert's (cached)."""
+    if cfg.demos:
+        return demo_file.load_demo_file(cfg.demos, ctrl_dt=env.config.ctrl_dt, dim=env.action_size,
+                                        goal_tolerance=cfg.demo_tolerance)
+    return caches.load_or_collect_demos(env, cfg)
+
+
+def skill_verdict(skill, demos: dict) -> str:
+    """One line on the fitted skill: its stability check and the demos it was fitted to."""
+    # offset_tol: the float32 joint mixture leaves |b_k| of ~1e-6 m/s where SEDS has b_k = 0
+    report = stability.check_stability(skill.gmm, key=jax.random.key(0), offset_tol=1e-4)
+    return (f"skill: {skill.gmm.n_components}-component GMM from {len(demos['length'])} demos "
+            f"({int(np.sum(demos['length']))} poses); {report}")
+
+
+def prepare(cfg: trainer.TrainConfig, demos: dict | None = None, report=None,
+            skill=None) -> trainer.Program:
+    """Env, demos, skill and the compiled program for `cfg` (a given `skill` skips the demos and
+    the fit); report(line) is told the skill's stability verdict (`skill_verdict`)."""
     env = envs.make(cfg.env, **cfg.env_overrides())
-    if demos is None:
-        demos = caches.load_or_collect_demos(env, cfg)
-    skill = caches.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
+    if skill is None:
+        if demos is None:
+            demos = load_demos(env, cfg)
+        if report is not None:
+            report(f"building the program: the {cfg.env} skill, then XLA compiles the evaluation and the training "
+                   "chunk (about 1-3 min on a CPU, less on a GPU) ...")
+        skill = caches.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
+        if report is not None:
+            report(skill_verdict(skill, demos))
     return trainer.build(cfg, env, skill)
 
 
@@ -251,27 +279,81 @@ def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[
     return ts, diverged, False
 
 
-def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
-        program: trainer.Program | None = None, stop_after_chunks: int | None = None,
+# What a run writes into its directory (rundir.claim protects them).
+OUTPUTS = ("config.yaml", "skill.npz", "metrics.jsonl", "summary.json", "success.png", "checkpoints")
+
+
+def config_differences(saved: dict, cfg: trainer.TrainConfig) -> list[str]:
+    """'key: saved -> now' for every dotted key where a saved config.yaml differs from `cfg`."""
+    now = config_lib.flatten_mapping(config_lib.to_dict(cfg))
+    before = config_lib.flatten_mapping(saved) if isinstance(saved, dict) else {}
+    return [f"{k}: {before.get(k, '(absent)')!r} -> {now.get(k, '(absent)')!r}"
+            for k in sorted(set(now) | set(before)) if before.get(k, "(absent)") != now.get(k, "(absent)")]
+
+
+def _check_resumable(cfg: trainer.TrainConfig, out: Path) -> None:
+    """Why `--resume` cannot continue the run in `out`, as a ValueError; None if it can."""
+    steps = checkpoint.steps_on_disk(out / "checkpoints")
+    if not steps:
+        if any((out / name).exists() for name in OUTPUTS):
+            raise ValueError(f"--resume: {out} holds a run without a checkpoint (it stopped before the first, at "
+                             f"decision {cfg.checkpoint_every}); start it again with --overwrite")
+        raise ValueError(f"--resume: {out} holds no run to resume (check --out, or start without --resume)")
+    cfg_path = out / "config.yaml"
+    if cfg_path.exists():
+        saved = config_lib.read_yaml(cfg_path)
+        diff = config_differences(saved, cfg)
+        if diff:
+            raise ValueError(f"--resume: the config differs from the run's saved {cfg_path} in {len(diff)} key(s): "
+                             f"{'; '.join(diff[:8])}{' ...' if len(diff) > 8 else ''}; resume with the same "
+                             "flags, or give a new --out")
+
+
+def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
+        progress: bool = True, program: trainer.Program | None = None, stop_after_chunks: int | None = None,
         devices: int | None = None) -> dict:
     """Train (or, for agent gmm, only evaluate) and write the outputs; returns the summary.
 
+    out_dir is claimed first (rundir.claim): locked for the run's life; a directory that holds a
+    run is an error unless resume (continue it from its newest readable checkpoint) or
+    overwrite (delete its outputs and start again). A start that fails before writing anything
+    leaves no directory it created.
     devices: at most this many devices for the env batch (default all; `env_devices`).
     stop_after_chunks ends the loop early without a final evaluation (to test --resume).
     """
     out = Path(out_dir)
+    created = not out.exists()
+    mode = rundir.mode_of(resume, overwrite)
+    lock = rundir.claim(out, OUTPUTS, mode) if distributed.is_main() else None
+    try:
+        if resume:
+            _check_resumable(cfg, out)
+        return _run(cfg, out, resume, progress, program, stop_after_chunks, devices)
+    finally:
+        if lock is not None:
+            lock.release()
+        if created and lock is not None:
+            rundir.discard_if_empty(out)
+
+
+def _say(message: str) -> None:
+    if distributed.is_main():
+        print(message, file=sys.stderr, flush=True)
+
+
+def _run(cfg: trainer.TrainConfig, out: Path, resume: bool, progress: bool, program: trainer.Program | None,
+         stop_after_chunks: int | None, devices: int | None) -> dict:
     main = distributed.is_main()
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_path = out / "config.yaml"
-    if resume and cfg_path.exists():
-        saved = yaml.safe_load(cfg_path.read_text())
-        if saved != config_lib.to_dict(cfg):
-            raise ValueError(f"--resume: the config differs from the run's saved {cfg_path}; "
-                             "resume with the same flags (or a new --out)")
-    if main:
-        cfg_path.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
     t_start = time.perf_counter()
-    program = program or prepare(cfg)
+    if program is None:
+        program = prepare(cfg, report=_say)
+    if program.spec.learns and cfg.interactions <= cfg.warmup:
+        _say(f"warning: interactions ({cfg.interactions}) <= warmup ({cfg.warmup}): SAC collects but never "
+             "updates; the final policy is the untrained one")
+    cfg_path = out / "config.yaml"
+    if main and not (resume and cfg_path.exists()):
+        cfg_path.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
+        caches.save_skill(out / "skill.npz", program.skill)   # what deploy.load_policy runs
     key = jax.random.key(cfg.seed)
     # The base GMM runs the final evaluation's episodes (k_final): the two are paired.
     k_init, k_demo, k_eval, k_final = jax.random.split(key, 4)
@@ -280,9 +362,10 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
     mngr = checkpoint.manager(out / "checkpoints")
     ts = program.init(k_init)
     records: list[dict] = []
-    restored = checkpoint.restore_latest(mngr, ts) if resume else None
+    restored = checkpoint.restore_latest(mngr, ts, report=_say) if resume else None
     if restored is not None:
         step, ts = restored
+        _say(f"resumed from decision {step} of {cfg.interactions} (checkpoint {out / 'checkpoints' / str(step)})")
         if metrics_path.exists():
             records = [r for r in map(json.loads, metrics_path.read_text().splitlines())
                        if r["decisions"] <= step]
@@ -301,19 +384,24 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         if main:
             with metrics_path.open("a") as f:
                 f.write(json.dumps(record) + "\n")
+            if not progress and record["kind"] == "eval":
+                print(f"decision {record['decisions']}/{cfg.interactions}: evaluation success {record['success']:.0%} "
+                      f"({record['successes']}/{record['trials']}), {time.perf_counter() - t_start:.0f} s", flush=True)
 
     bar = None
-    if progress and main:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.interactions, initial=int(ts.decisions), unit="dec", dynamic_ncols=True,
-                   desc=f"{cfg.agent}/{cfg.env}")
     chunks = 0
 
     def after_chunk(ts, before: int, now: int) -> bool:
-        nonlocal chunks
+        nonlocal chunks, bar
         if now // cfg.checkpoint_every > before // cfg.checkpoint_every or now >= cfg.interactions:
             checkpoint.save(mngr, now, ts)
+        if chunks == 0:
+            _say(f"program ready after {time.perf_counter() - t_start:.0f} s; training")
+            if progress and main:
+                from tqdm import tqdm
+
+                bar = tqdm(total=cfg.interactions, initial=before, unit="dec", dynamic_ncols=True,
+                           desc=f"{cfg.agent}/{cfg.env}")
         if bar is not None:
             last_eval = next((r["success"] for r in reversed(records) if r["kind"] in ("eval", "baseline")), 0.0)
             bar.update(now - before)
@@ -323,7 +411,11 @@ def run(cfg: trainer.TrainConfig, out_dir: str | Path, *, resume: bool = False, 
         return stop_after_chunks is not None and chunks >= stop_after_chunks
 
     def diverged(_: int, message: str) -> None:
-        raise TrainingDiverged(f"{message}; stopped, the last good checkpoint is kept in {out / 'checkpoints'}")
+        steps = checkpoint.steps_on_disk(out / "checkpoints")
+        kept = (f"its last good checkpoint is decision {steps[-1]} ({out / 'checkpoints' / str(steps[-1])}; "
+                "--resume continues from it)" if steps else
+                f"no checkpoint was written (the first comes at decision {cfg.checkpoint_every})")
+        raise TrainingDiverged(f"{message}; the run stopped, {kept}")
 
     ts, _, _ = train_loop(SingleRun(program, chunk, k_eval), ts, cfg, program.spec.learns, log,
                           after_chunk, diverged)

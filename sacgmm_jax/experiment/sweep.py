@@ -33,8 +33,12 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 import envs
 
 from sacgmm_jax.experiment import config as config_lib
-from sacgmm_jax.experiment import distributed, memory, run as run_lib, sweep_spec, tables
+from sacgmm_jax.experiment import distributed, memory, run as run_lib, rundir, sweep_spec, tables
 from sacgmm_jax.refine import settings as settings_lib, trainer
+
+
+# What a sweep writes into its output directory (rundir.claim protects them).
+OUTPUTS = ("spec.yaml", "cells", "table.md", "curves.png")
 
 
 def _run_dir(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> Path:
@@ -43,7 +47,7 @@ def _run_dir(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> Path:
 
 def _saved_config(d: Path, cfg_type) -> dict:
     """A finished run's config.yaml as a dict, keys added to the config since then at their defaults."""
-    saved = yaml.safe_load((d / "config.yaml").read_text())
+    saved = config_lib.read_yaml(d / "config.yaml")
     try:
         return config_lib.to_dict(config_lib.apply_overrides(cfg_type(), config_lib.flatten_mapping(saved)))
     except ValueError as e:
@@ -61,8 +65,9 @@ def _is_done(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> bool:
     if not (d / "summary.json").exists():
         return False
     if _saved_config(d, type(r.cfg)) != config_lib.to_dict(r.cfg):
-        raise ValueError(f"{d} holds a finished run with a different config; the spec changed since it ran: "
-                         "use a new output directory (or delete that run)")
+        diff = run_lib.config_differences(_saved_config(d, type(r.cfg)), r.cfg)
+        raise ValueError(f"{d} holds a finished run with a different config ({'; '.join(diff[:4])}): the spec "
+                         "changed since it ran; give another --out, or --overwrite to delete the sweep's outputs")
     if not _same_model(d, r.cfg.env):
         raise ValueError(f"{d} holds a finished run made on another version of the {r.cfg.env!r} scene "
                          f"(envs/assets/ changed since it ran): use a new output directory (or delete that run)")
@@ -312,8 +317,12 @@ def _write_cell_summary(out: Path, cell: sweep_spec.Cell) -> None:
 def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
               progress: bool = True, memory_limit: str | None = None,
               stop_after_chunks: int | None = None, only: dict[str, list] | None = None,
-              compile_ahead: bool = True, reuse: list[str | Path] = ()) -> dict:
+              compile_ahead: bool = True, reuse: list[str | Path] = (), overwrite: bool = False) -> dict:
     """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
+
+    out_dir is locked for the sweep's life (rundir.claim: a second sweep on it stops with an error
+    naming the first); its finished runs are kept and skipped, unless overwrite, which deletes
+    the sweep's outputs (OUTPUTS, nothing else) first.
 
     prepare(cfg) -> trainer.Program builds a cell's program (default run.prepare: env, demos,
     skill). only (axis -> values, see sweep_spec.select) runs just the matching runs, to split a
@@ -325,15 +334,25 @@ def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Calla
     in instead of run again (counted as skipped).
     Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
     """
-    prepare = prepare or run_lib.prepare
     out = Path(out_dir)
+    lock = rundir.claim(out, OUTPUTS, "overwrite" if overwrite else "resume", what="sweep") \
+        if distributed.is_main() else None
+    try:
+        return _run_sweep(spec, out, prepare or run_lib.prepare, progress, memory_limit, stop_after_chunks,
+                          only, compile_ahead, reuse)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chunks, only, compile_ahead,
+               reuse) -> dict:
     cells = sweep_spec.expand(spec)
     selected = sweep_spec.select(spec, cells, only or {})
     chosen = {id(r) for r in selected}   # the same Run objects as in cells; no deep config compares
-    if distributed.is_main():
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
     pending = [(c, [r for r in c.runs if id(r) in chosen and not _is_done(out, c, r)]) for c in cells]
+    if distributed.is_main():   # after the finished runs are checked, so a refused spec leaves the old one
+        (out / "spec.yaml").write_text(yaml.safe_dump(spec.to_dict(), sort_keys=False))
     if reuse:
         pending = _reuse(reuse, pending, out, type(cells[0].cfg))
     n_runs = len(selected)

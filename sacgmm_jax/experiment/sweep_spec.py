@@ -60,13 +60,18 @@ class SweepSpec:
         path = Path(path)
         if not path.exists():
             raise ValueError(f"sweep spec {str(path)!r} does not exist")
-        data = yaml.safe_load(path.read_text())
+        data = config_lib.read_yaml(path)
         if not isinstance(data, dict):
             raise ValueError(f"sweep spec {str(path)!r} must hold a mapping, got {type(data).__name__}")
         data.setdefault("name", path.stem)
         if overrides:
             data["base"] = {**config_lib.flatten_mapping(data.get("base") or {}), **overrides}
-        return cls.from_dict(data)
+        try:
+            spec = cls.from_dict(data)
+            expand(spec)   # every run's config, checked here so that an error names the file
+            return spec
+        except ValueError as e:
+            raise ValueError(f"sweep spec {str(path)!r}: {e}") from None
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "SweepSpec":

@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.base import MjxEnv, State
-from sacgmm_jax.refine import adapt, agents
+from envs.base import REWARDS, MjxEnv, State
+from sacgmm_jax.refine import adapt, agents, demo_file
 from sacgmm_jax.rl import replay, sac
 from sacgmm_jax.refine import skill_fit as skill_lib
 from sacgmm_jax.skill import gmr
@@ -71,6 +71,11 @@ class TrainConfig:
     sac: sac.SacConfig = sac.SacConfig()   # the same SAC for every agent
     delta: adapt.DeltaConfig = adapt.DeltaConfig()
     skill: skill_lib.SkillConfig = skill_lib.SkillConfig()
+    # A file of demonstrations to fit the skill to (refine/demo_file.py: .npz or .csv); "" = the
+    # env's scripted expert (skill.n_demos of them, drawn with skill.demo_seed).
+    demos: str = ""
+    # How far (m) a demo from a file may end from its target; the env layers set it per task.
+    demo_tolerance: float = demo_file.GOAL_TOLERANCE
     cache_dir: str = "runs/cache"
 
     def __post_init__(self):
@@ -85,10 +90,21 @@ class TrainConfig:
             raise ValueError(f"final_eval_batch must be >= 0 (0 = eval_episodes), got {self.final_eval_batch}")
         if self.warmup < 0 or self.demo_episodes < 0:
             raise ValueError(f"warmup and demo_episodes must be >= 0, got {self.warmup}, {self.demo_episodes}")
+        for f in dataclasses.fields(self):   # NaN / inf pass every comparison below
+            if isinstance(getattr(self, f.name), float) and not math.isfinite(getattr(self, f.name)):
+                raise ValueError(f"{f.name} must be a finite number, got {getattr(self, f.name)}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"unknown reward {self.reward!r}; valid rewards: {list(REWARDS)}")
+        if not self.demo_tolerance > 0:
+            raise ValueError(f"demo_tolerance must be > 0 (m), got {self.demo_tolerance}")
         if not self.reward_scale > 0:
             raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
-        if self.noise < 0:
+        if not self.noise >= 0:
             raise ValueError(f"noise must be >= 0, got {self.noise}")
+        if not 0 <= self.residual_scale:
+            raise ValueError(f"residual_scale must be >= 0, got {self.residual_scale}")
+        if not 0 <= self.camera_fovy < 180:
+            raise ValueError(f"camera_fovy must be in [0, 180) degrees (0: the MJCF's), got {self.camera_fovy}")
         if self.camera_fovy and self.env == "peg":
             raise ValueError(f"camera_fovy sets the lever's and door's camera; peg has none (got {self.camera_fovy})")
         if self.buffer_capacity < self.num_envs:

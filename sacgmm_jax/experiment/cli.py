@@ -1,0 +1,51 @@
+"""What train.py and sweep.py share: a parser whose errors are one line, and the run of a main
+function that turns every misuse (a bad flag, value, file or directory) into that line.
+
+A failure a user can fix prints `error: <what and which value>` to stderr and exits with status
+2, without a traceback; a run that diverged exits with 1. Tracebacks are left for bugs.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, NoReturn
+
+
+def fail(message: str, status: int = 2) -> NoReturn:
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    sys.exit(status)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with `error: ...` on one line (no usage block) and no abbreviated flags."""
+
+    def __init__(self, **kwargs):
+        super().__init__(formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        fail(f"{message} (see {self.prog} --help)")
+
+
+def config_help(cfg) -> str:
+    """The --help section that lists every config key with its type and default."""
+    from sacgmm_jax.experiment import config as config_lib
+
+    rows = config_lib.describe(cfg)
+    width = max(len(k) for k, _, _ in rows)
+    lines = [f"  {k.ljust(width)}  {t:<12} {v!r}" for k, t, v in rows]
+    return ("config keys (give one as --KEY VALUE or --set KEY=VALUE; the defaults below are TrainConfig's,\n"
+            "which configs/envs/<env>.yaml and configs/agents/<agent>.yaml then change for their env and agent):\n"
+            + "\n".join(lines))
+
+
+def main_of(main: Callable[[], int], diverged: tuple[type[BaseException], ...] = ()) -> int:
+    """Run `main`; a `diverged` exception becomes one `error:` line and status 1, a ValueError
+    (bad input of any kind, files and directories included) or an OSError one line and status 2."""
+    try:
+        return main()
+    except diverged as e:
+        fail(f"training diverged: {e}", status=1)
+    except ValueError as e:
+        fail(str(e))
+    except OSError as e:
+        fail(f"{e.strerror or e}{f': {e.filename!r}' if getattr(e, 'filename', None) else ''}")

@@ -1,0 +1,229 @@
+"""Run directories that protect what they hold, and one-line errors for every CLI misuse.
+
+The CLI cases stop before anything compiles; the runs use the physics-free point env.
+"""
+import glob
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import sweep
+import train
+from point_env import PointEnv, linear_skill
+from sacgmm_jax.experiment import checkpoint, rundir, run as run_lib
+from sacgmm_jax.refine import trainer
+from test_trainer import tiny_cfg
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _holder(directory: Path) -> subprocess.Popen:
+    """A second process that takes `directory`'s lock and sleeps."""
+    code = ("import sys, time; from sacgmm_jax.experiment import rundir; "
+            "rundir.lock(sys.argv[1]); print('locked', flush=True); time.sleep(120)")
+    p = subprocess.Popen([sys.executable, "-c", code, str(directory)], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.stdout.readline().strip() == "locked"
+    return p
+
+
+def _cli_error(main, argv, capsys, status=2) -> str:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == status
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_a_directory_in_use_stops_a_second_run_and_a_dead_holder_is_taken_over(tmp_path, capsys):
+    d = tmp_path / "run"
+    p = _holder(d)
+    try:
+        line = _cli_error(train.main, ["--env", "lever", "--out", str(d)], capsys)
+        assert f"in use by another run (pid {p.pid} on " in line
+        line = _cli_error(sweep.main, [str(ROOT / "configs/sweeps/tiny.yaml"), "--out", str(d)], capsys)
+        assert f"in use by another sweep (pid {p.pid} on " in line
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    lock = rundir.claim(d, run_lib.OUTPUTS, "new")   # the kernel released the dead holder's lock
+    assert f"taking over the lock of a run that ended without releasing it (pid {p.pid}" in capsys.readouterr().err
+    lock.release()
+    rundir.claim(d, run_lib.OUTPUTS, "new").release()   # released cleanly: nothing to take over
+    assert "taking over" not in capsys.readouterr().err
+
+
+def _fake_run(d: Path) -> dict[str, bytes]:
+    d.mkdir(parents=True)
+    files = {"config.yaml": b"env: lever\n", "metrics.jsonl": b'{"kind": "baseline"}\n', "summary.json": b"{}",
+             "notes.txt": b"the user's own file"}
+    for name, data in files.items():
+        (d / name).write_bytes(data)
+    return files
+
+
+def test_repeating_a_command_never_overwrites_a_run(tmp_path, capsys):
+    d = tmp_path / "run"
+    files = _fake_run(d)
+    line = _cli_error(train.main, ["--env", "lever", "--out", str(d)], capsys)
+    assert "already holds a run (config.yaml, metrics.jsonl, summary.json); pass --resume" in line
+    assert "--overwrite" in line
+    assert {n: (d / n).read_bytes() for n in files} == files
+    # --overwrite deletes the run's outputs and nothing else.
+    rundir.claim(d, run_lib.OUTPUTS, rundir.mode_of(False, True)).release()
+    assert sorted(p.name for p in d.iterdir()) == [".lock", "notes.txt"]
+
+
+def test_resume_errors_before_anything_is_built(tmp_path, capsys):
+    line = _cli_error(train.main, ["--env", "lever", "--resume", "--out", str(tmp_path / "typo")], capsys)
+    assert "holds no run to resume (check --out" in line
+    assert not (tmp_path / "typo").exists()     # nothing left by a failed start
+    d = tmp_path / "killed"
+    _fake_run(d)
+    line = _cli_error(train.main, ["--env", "lever", "--resume", "--out", str(d)], capsys)
+    assert "holds a run without a checkpoint" in line and "--overwrite" in line
+    (d / "checkpoints" / "2").mkdir(parents=True)
+    cfg, _ = train.parse(["--env", "lever"])
+    from sacgmm_jax.experiment import config as config_lib
+    import yaml
+
+    (d / "config.yaml").write_text(yaml.safe_dump(config_lib.to_dict(cfg)))
+    line = _cli_error(train.main, ["--env", "lever", "--noise", "0.02", "--seed", "3", "--resume", "--out", str(d)],
+                      capsys)
+    assert "differs from the run's saved" in line and "in 2 key(s): noise: 0.01 -> 0.02; seed: 0 -> 3" in line
+    line = _cli_error(train.main, ["--env", "lever", "--resume", "--overwrite", "--out", str(d)], capsys)
+    assert "--resume and --overwrite exclude each other" in line
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--noise", "nan"], "config key 'noise' expects a finite number, got 'nan'"),
+    (["--set", "sac.actor_lr=inf"], "config key 'sac.actor_lr' expects a finite number"),
+    (["--reward", "shaped"], "unknown reward 'shaped'; valid rewards: ['sparse', 'dense']"),
+    (["--num-envs", "0"], "num_envs must be >= 1, got 0"),
+    (["--steps", "many"], "'interactions' expects int, got 'many'"),
+    (["--frobnicate"], "unknown flag --frobnicate"),
+    (["--env"], "argument --env: expected one argument"),
+    (["--set", "demo_tolerance=-1"], "demo_tolerance must be > 0"),
+])
+def test_bad_settings_are_one_line_and_leave_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    line = _cli_error(train.main, ["--env", "lever", *argv, "--out", str(out)], capsys)
+    assert message in line
+    assert not out.exists()
+
+
+def test_bad_files_and_directories_are_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("num_envs: [4\nseed: 1\n")
+    assert f"'{bad}' is not valid YAML at line 2" in _cli_error(train.main, ["--config", str(bad)], capsys)
+    nan = tmp_path / "nan.yaml"
+    nan.write_text("noise: .nan\n")
+    assert f"config file '{nan}': config key 'noise' expects a finite number" in _cli_error(
+        train.main, ["--config", str(nan)], capsys)
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("name: s\naxes: {seed: [0, 1}\n")
+    assert f"'{spec}' is not valid YAML at line 2" in _cli_error(sweep.main, [str(spec)], capsys)
+    spec.write_text("name: s\nbase: {noise: .inf}\naxes: {seed: [0, 1]}\n")
+    assert f"sweep spec '{spec}'" in _cli_error(sweep.main, [str(spec), "--out", str(tmp_path / "s")], capsys)
+    assert "--set noise: '[1' is not a YAML value" in _cli_error(
+        sweep.main, [str(ROOT / "configs/sweeps/tiny.yaml"), "--set", "noise=[1"], capsys)
+    a_file = tmp_path / "file"
+    a_file.write_text("")
+    assert f"output directory '{a_file}' is a file" in _cli_error(train.main, ["--out", str(a_file)], capsys)
+    assert "cannot write to output directory" in _cli_error(train.main, ["--out", str(a_file / "sub")], capsys)
+    assert "no such demo file" in _cli_error(train.main, ["--demos", str(tmp_path / "none.npz"), "--out",
+                                                       str(tmp_path / "d")], capsys)
+
+
+def test_help_lists_every_config_key_with_type_and_default(capsys):
+    with pytest.raises(SystemExit) as e:
+        train.main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for row in ("sac.actor_lr", "delta.mean_scale", "demo_tolerance", "skill.n_components"):
+        assert row in out
+    assert [line.split()[1:] for line in out.splitlines() if line.strip().startswith("num_envs ")] == [["int", "64"]]
+
+
+def test_no_warp_lines():
+    p = subprocess.run([sys.executable, "train.py", "--noise", "nan"], cwd=ROOT, capture_output=True, text=True)
+    assert p.returncode == 2 and "warp" not in (p.stdout + p.stderr).lower(), p.stdout + p.stderr
+
+
+@pytest.fixture(scope="module")
+def point_program():
+    from point_env import registered
+
+    with registered():
+        cfg = tiny_cfg("point", "sacgmm", sensor=False, episode_steps=8, window=4, noise=0.05,
+                       interactions=8, checkpoint_every=2, eval_every=4)
+        yield trainer.build(cfg, PointEnv(**cfg.env_overrides()), linear_skill())
+
+
+def test_no_progress_prints_each_evaluation_and_warns_below_warmup(point_program, tmp_path, capsys):
+    import dataclasses
+
+    run_lib.run(point_program.cfg, tmp_path / "a", progress=False, program=point_program)
+    out, err = capsys.readouterr()
+    assert [line.split(":")[0] for line in out.splitlines() if "evaluation success" in line] == \
+        ["decision 4/8", "decision 8/8"]
+    assert "program ready after" in err and "warning" not in err
+    cfg = dataclasses.replace(point_program.cfg, warmup=8)
+    run_lib.run(cfg, tmp_path / "b", progress=False, program=dataclasses.replace(point_program, cfg=cfg))
+    assert "warning: interactions (8) <= warmup (8): SAC collects but never updates" in capsys.readouterr().err
+
+
+def _damage(step_dir: Path) -> None:
+    for p in glob.glob(str(step_dir / "default" / "ocdbt.process_0" / "d" / "*")):
+        os.truncate(p, os.path.getsize(p) // 2)
+
+
+def test_a_damaged_latest_checkpoint_falls_back_to_the_one_before(point_program, tmp_path, capsys):
+    cfg = point_program.cfg
+    run_lib.run(cfg, tmp_path / "full", progress=False, program=point_program)
+    d = tmp_path / "cut"
+    run_lib.run(cfg, d, progress=False, program=point_program, stop_after_chunks=2)
+    assert checkpoint.steps_on_disk(d / "checkpoints") == [2, 4]
+    _damage(d / "checkpoints" / "4")
+    capsys.readouterr()
+    resumed = run_lib.run(cfg, d, resume=True, progress=False, program=point_program)
+    err = capsys.readouterr().err
+    assert "checkpoint 4 in" in err and "kept as 4.damaged, resuming from checkpoint 2" in err
+    assert "resumed from decision 2 of 8" in err
+    assert (d / "checkpoints" / "4.damaged").is_dir()
+    full = (tmp_path / "full" / "summary.json").read_text()
+    import json
+
+    assert resumed["final"] == json.loads(full)["final"]
+
+
+def test_no_readable_checkpoint_names_every_file(tmp_path):
+    mngr = checkpoint.manager(tmp_path)
+    for step in (2, 4):
+        checkpoint.save(mngr, step, {"a": np.random.default_rng(step).random(500)})
+        _damage(tmp_path / str(step))
+    with pytest.raises(ValueError, match=r"no checkpoint in .* reads back .*4: .*; .*2: ") as e:
+        checkpoint.restore_latest(checkpoint.manager(tmp_path), {"a": np.zeros(500)}, report=lambda m: None)
+    assert "\n" not in str(e.value)
+
+
+def test_divergence_says_which_checkpoint_exists(point_program, tmp_path):
+    import dataclasses
+
+    def nan_chunk(ts, learn):
+        ts, metrics = point_program.chunk(ts, learn)
+        return ts, {**metrics, "critic_loss": metrics["critic_loss"] * np.nan}
+
+    cfg = dataclasses.replace(point_program.cfg, checkpoint_every=4)
+    program = dataclasses.replace(point_program, cfg=cfg, chunk=nan_chunk)
+    with pytest.raises(run_lib.TrainingDiverged, match=r"no checkpoint was written \(the first comes at decision 4\)"):
+        run_lib.run(cfg, tmp_path, progress=False, program=program)
