@@ -2,8 +2,10 @@
 
 Works for any registered env that provides `expert_action(state, target) -> (3,)`, keeps the
 true target in `state.info["target_true"]` and reports `state.metrics["success"]` (1.0 on
-the step that succeeds). The expert sees the *true* target, as demonstrations are recorded
-noise-free (the observation noise is what SAC later has to correct).
+the step that succeeds). The expert is guided by the *true* target (the observation noise is
+what SAC later has to correct), while the robot starts where the env puts it, relative to the
+observed target; runs record their demos at the task's default noise
+(`sacgmm_jax/experiment/caches.py:demo_env`), so one skill serves every noise level.
 
 A demo is the pose sequence from reset to the first successful step. Velocities are forward
 differences divided by `ctrl_dt` (zero at the last kept pose), the same convention as the

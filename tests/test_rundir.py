@@ -227,3 +227,28 @@ def test_divergence_says_which_checkpoint_exists(point_program, tmp_path):
     program = dataclasses.replace(point_program, cfg=cfg, chunk=nan_chunk)
     with pytest.raises(run_lib.TrainingDiverged, match=r"no checkpoint was written \(the first comes at decision 4\)"):
         run_lib.run(cfg, tmp_path, progress=False, program=program)
+
+
+def test_demos_are_recorded_at_the_tasks_noise_whatever_the_runs(tmp_path, monkeypatch):
+    """The expert's demos start where perception puts the robot, so they depend on the
+    observation noise: they are recorded at the task's default noise, so a run's --noise (the
+    noise-free ablation, a sweep's noise axis) never changes the skill."""
+    from envs import expert_demos
+    from sacgmm_jax.experiment import caches
+
+    seen = []
+
+    def collect(env, key, n, **kw):
+        seen.append(env.config.target_noise)
+        return {"pose": np.zeros((n, 4, 3)), "velocity": np.zeros((n, 4, 3)), "length": np.full(n, 4),
+                "target": np.zeros((n, 3))}
+
+    monkeypatch.setattr(expert_demos, "collect_demos", collect)
+    cfg = tiny_cfg("point", "gmm", cache_dir=str(tmp_path))
+    default = PointEnv().config.target_noise
+    for noise in (0.0, 0.03, default):
+        env = PointEnv(target_noise=noise)
+        assert caches.demo_env(env).config.target_noise == default
+        assert (caches.demo_env(env) is env) == (noise == default)
+        caches.load_or_collect_demos(env, cfg)
+    assert seen == [default]   # one recording, cached for every noise level

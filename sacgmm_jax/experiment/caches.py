@@ -35,8 +35,20 @@ def demo_cache_path(env, cfg: trainer.TrainConfig) -> Path:
     return Path(cfg.cache_dir) / f"demos_{cfg.env}_{tag.hexdigest()[:16]}.npz"
 
 
+def demo_env(env):
+    """The env the expert's demos are recorded in: `env` at its task's default observation noise.
+    The expert is guided by the true target, but the robot starts where its perception (the
+    observed target) puts it, so the noise shapes the demos' starts; pinning it makes the skill
+    the same for every run's --noise (a sweep's noise axis and the noise-free ablation included)."""
+    default = type(env.config)().target_noise
+    if env.config.target_noise == default:
+        return env
+    return type(env)(dataclasses.replace(env.config, target_noise=default))
+
+
 def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
-    """The env's scripted-expert demos, cached (demo_cache_path)."""
+    """The env's scripted-expert demos (recorded in `demo_env(env)`), cached (demo_cache_path)."""
+    env = demo_env(env)
     path = demo_cache_path(env, cfg)
     if path.exists():
         return demo_lib.load_demos(path)

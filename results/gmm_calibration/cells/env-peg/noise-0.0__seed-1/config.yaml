@@ -73,4 +73,6 @@ skill:
   subsample: 2
   n_demos: 20
   demo_seed: 0
+demos: ''
+demo_tolerance: 0.05
 cache_dir: runs/cache
