@@ -35,30 +35,17 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import envs  # noqa: E402
 from sacgmm_jax.experiment import config as config_lib, deploy  # noqa: E402
-from sacgmm_jax.refine import agents, policy as policy_lib, skill_fit  # noqa: E402
+from sacgmm_jax.refine import agents, policy as policy_lib  # noqa: E402
 from sacgmm_jax.rl import sac  # noqa: E402
-from sacgmm_jax.skill import gmm as gmm_lib  # noqa: E402
-
-
-def synthetic_skill(k: int, dim: int = 3, rate: float = 2.0) -> skill_fit.Skill:
-    """A stable K-component skill xdot = -rate x as a joint (x, xdot) mixture (no fit)."""
-    rng = np.random.default_rng(0)
-    a = -rate * np.eye(dim)
-    means, covs = [], []
-    for _ in range(k):
-        mu = rng.normal(scale=0.05, size=dim)
-        s = np.diag(rng.uniform(0.01, 0.03, size=dim) ** 2)
-        means.append(np.concatenate([mu, a @ mu]))
-        covs.append(np.block([[s, s @ a.T], [a @ s, a @ s @ a.T + 1e-6 * np.eye(dim)]]))
-    g = gmm_lib.from_arrays(np.full(k, 1.0 / k), np.stack(means), np.stack(covs))
-    return skill_fit.Skill(gmm=g, goal_offset=jnp.zeros(dim))
+from point_env import linear_skill  # noqa: E402
 
 
 def synthetic_policy(cfg) -> policy_lib.Policy:
     """A Policy of random SAC parameters at `cfg`'s sizes, with normalisation statistics."""
-    skill = synthetic_skill(cfg.skill.n_components)
+    skill = linear_skill(k=cfg.skill.n_components)   # a stable K-component skill, no fit
     spec = agents.make_spec(cfg.agent, cfg.window, cfg.delta, cfg.residual_scale, skill.gmm.n_components, skill.dim)
     env_cls = envs.REGISTRY[cfg.env]
     state_dim = skill.dim + int(cfg.time_aware)
