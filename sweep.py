@@ -39,6 +39,7 @@ def _parser():
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
+    cli.add_determinism_flag(p)
     from sacgmm_jax.experiment import distributed
 
     distributed.add_flags(p)
@@ -71,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
             if not eq or not values:
                 parser.error(f"--only expects AXIS=V1[,V2...], got {item!r}")
             only.setdefault(axis.strip(), []).extend(_yaml_value(v, f"--only {axis.strip()}") for v in values.split(","))
+        if args.deterministic:
+            cli.use_deterministic_kernels()
         import jax
 
         from sacgmm_jax.experiment import distributed, sweep, sweep_spec

@@ -44,6 +44,7 @@ def _parser():
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     p.add_argument("--overwrite", action="store_true", help="delete the run in --out (its outputs only) and start again")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    cli.add_determinism_flag(p)
     from sacgmm_jax.experiment import distributed
 
     distributed.add_flags(p)
@@ -99,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         cfg, args = parse(sys.argv[1:] if argv is None else argv)
+        if args.deterministic:
+            cli.use_deterministic_kernels()
         from sacgmm_jax.experiment import distributed, run as run_lib
 
         distributed.initialize_from_flags(args)

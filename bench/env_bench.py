@@ -7,7 +7,7 @@
 Timed call: jit(vmap(scan(step, 32))) with the env's expert aimed at the observed target, so the
 batch reaches the board and the contacts are real. Physics steps/s = env steps/s x substeps.
 Baselines on the same compiled MjModel: a single-thread `mj_step` loop and
-`mujoco.rollout.rollout` (64 trajectories, 1 and 2 threads). The sensor frame is
+`mujoco.rollout.rollout` (32 trajectories a thread, at least 64; 1, 2 and all of the host's threads). The sensor frame is
 jit(vmap(env.sensor_image)), reported per image. Times are medians over >= 3 calls and >= 1 s.
 """
 from __future__ import annotations
@@ -80,7 +80,7 @@ def _c_start(env) -> tuple[mujoco.MjData, np.ndarray]:
     return d, ctrl
 
 
-def bench_c(env, n_steps: int = 20000, n_traj: int = 64, traj_steps: int = 200) -> dict:
+def bench_c(env, n_steps: int = 20000, traj_per_thread: int = 32, traj_steps: int = 200) -> dict:
     m = env.mj_model
     d, ctrl = _c_start(env)
     d.ctrl[:] = ctrl
@@ -93,10 +93,12 @@ def bench_c(env, n_steps: int = 20000, n_traj: int = 64, traj_steps: int = 200) 
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state = np.empty(mujoco.mj_stateSize(m, spec))
     mujoco.mj_getState(m, d, state, spec)
-    init = np.tile(state, (n_traj, 1))
-    control = np.tile(ctrl, (n_traj, traj_steps, 1))
     out = {"mj_step_loop_1thread": round(loop_sps, 1)}
-    for threads in (1, 2):
+    # 1 and 2 threads, and every core of the host: the peer a user of that host would pick
+    for threads in sorted({1, 2, os.cpu_count() or 1}):
+        n_traj = max(64, traj_per_thread * threads)
+        init = np.tile(state, (n_traj, 1))
+        control = np.tile(ctrl, (n_traj, traj_steps, 1))
         datas = [mujoco.MjData(m) for _ in range(threads)]
         rollout.rollout(m, datas, init, control)  # warm-up (thread pool, allocation)
         t0 = time.perf_counter()

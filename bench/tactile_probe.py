@@ -8,7 +8,9 @@ axis is reported (held out by episode). On the peg the tactile image is blank un
 touches the board, so the figures there are split into contact decisions (an image other than
 the nominal-grasp frame) and free-space ones; `lateral_ratio` is the x-y RMSE with the image
 over that without it, at contact decisions (peg) or at every decision after the first (lever,
-door: their cameras always see the scene).
+door: their cameras always see the scene). On the peg a third regressor gets the grasp mount's
+6-D pose (privileged, diagnosis only): the tactile image is a function of that pose, so it bounds
+what any rendering of the grasp could tell, and the gap to it is what the image's encoding loses.
 
     python bench/tactile_probe.py --env peg --episodes 1024 --steps 3000 --json out.json
 """
@@ -56,7 +58,8 @@ def collect(program, episodes: int, decisions: int, batch: int = 128) -> dict:
     step = jax.jit(jax.vmap(lambda s: agents.decision(env, spec, skill, base, s, jnp.zeros(1))[0]))
     obs_of = jax.jit(jax.vmap(lambda s: agents.sac_obs(env, s, True)))
     reset = jax.jit(jax.vmap(env.reset))
-    out = {"image": [], "state": [], "error": [], "live": [], "decision": []}
+    out = {"image": [], "state": [], "error": [], "live": [], "decision": [], "mount": []}
+    mount = getattr(env, "mount_qpos", None)   # the peg's grasp mount: what any image of the grasp can show
     for i in range(episodes // batch):
         s = reset(jax.random.split(jax.random.key(1000 + i), batch))
         done = np.zeros(batch, bool)
@@ -67,15 +70,18 @@ def collect(program, episodes: int, decisions: int, batch: int = 128) -> dict:
             out["error"].append(np.asarray(s.info["target_true"] - s.obs["target"]))
             out["live"].append(~done)
             out["decision"].append(np.full(batch, t))
+            if mount is not None:
+                out["mount"].append(np.asarray(s.data.qpos[:, mount]))
             s = step(s)
             done |= np.asarray(s.done)
-    return {k: np.concatenate(v) for k, v in out.items()}
+    return {k: np.concatenate(v) for k, v in out.items() if v}
 
 
-def fit(data, idx_fit, idx_test, use_image: bool, steps: int, sd) -> np.ndarray:
+def fit(data, idx_fit, idx_test, use_image: bool, steps: int, sd, extra=None) -> np.ndarray:
     net = Probe(image=use_image)
     img = data["image"]
-    st = data["state"] / data["state"][idx_fit].std(0)
+    st = data["state"] if extra is None else np.concatenate([data["state"], extra], 1)
+    st = st / st[idx_fit].std(0)
     y = data["error"] / sd
     params = fit_regressor(net, img, st, y, idx_fit, steps)
     apply = jax.jit(net.apply)
@@ -124,12 +130,14 @@ def main() -> None:
               "live_decisions": int(live.sum()), "contact_fraction_of_live": round(float(contact[live].mean()), 3)}
     per_decision = [round(float(contact[live & (data["decision"] == t)].mean()), 3) for t in range(args.decisions)]
     result["contact_fraction_by_decision"] = per_decision
-    for use_image in (True, False):
+    variants = [("image+state", True, None), ("state only", False, None)]
+    if "mount" in data:  # an upper bound: the mount's 6-D pose, of which the tactile image is a function
+        variants.append(("mount pose+state", False, data["mount"]))
+    for name, use_image, extra_input in variants:
         idx_test = np.flatnonzero(live & test_ep)
-        pred = fit(data, idx_fit, idx_test, use_image, args.steps, sd)
+        pred = fit(data, idx_fit, idx_test, use_image, args.steps, sd, extra_input)
         err = pred - data["error"][idx_test]
         c = contact[idx_test]
-        name = "image+state" if use_image else "state only"
         result[name] = {
             "rmse_mm_contact": (1000 * np.sqrt((err[c] ** 2).mean(0))).round(2).tolist(),
             "rmse_mm_free": (1000 * np.sqrt((err[~c] ** 2).mean(0))).round(2).tolist(),
@@ -138,6 +146,9 @@ def main() -> None:
         print(name, result[name], flush=True)
     result["lateral_ratio"] = round(result["image+state"]["rmse_mm_xy_contact"]
                                     / result["state only"]["rmse_mm_xy_contact"], 3)
+    if "mount pose+state" in result:
+        result["lateral_ratio_mount_pose"] = round(result["mount pose+state"]["rmse_mm_xy_contact"]
+                                                   / result["state only"]["rmse_mm_xy_contact"], 3)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     result["device"] = jax.devices()[0].device_kind
     print(json.dumps(result))

@@ -59,3 +59,21 @@ def test_partial_multi_host_flags(capsys):
             train.main(["--env", "lever", *argv])
         assert e.value.code == 2
         assert message in capsys.readouterr().err
+
+
+def test_deterministic_flag_sets_xla_flags_before_the_backend():
+    """--deterministic reaches XLA only if set before JAX starts; in a fresh process it is added
+    once to what XLA_FLAGS held, and too late it is an error, not a silently ignored flag."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os, jax; from sacgmm_jax.experiment import cli; cli.use_deterministic_kernels(); "
+            "cli.use_deterministic_kernels(); print(os.environ['XLA_FLAGS']); jax.numpy.ones(1).block_until_ready(); "
+            "cli.use_deterministic_kernels()")
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.stdout.splitlines()[0] == "--xla_force_host_platform_device_count=1 --xla_gpu_deterministic_ops=true"
+    assert "RuntimeError: --deterministic must take effect before JAX starts its backend" in r.stderr
+    cfg, args = train.parse(["--env", "lever", "--deterministic"])
+    assert args.deterministic and cfg.env == "lever"

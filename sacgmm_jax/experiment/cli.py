@@ -7,6 +7,7 @@ A failure a user can fix prints `error: <what and which value>` to stderr and ex
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Callable, NoReturn
 
@@ -24,6 +25,26 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         fail(f"{message} (see {self.prog} --help)")
+
+
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+
+
+def add_determinism_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--deterministic", action="store_true",
+                        help="GPU: ask XLA for deterministic kernels (XLA_FLAGS " + DETERMINISTIC_FLAG + "), for runs "
+                             "a seed repeats there too, at a cost (BENCHMARKS.md); CPU runs repeat anyway")
+
+
+def use_deterministic_kernels() -> None:
+    """Add XLA's deterministic-ops flag to XLA_FLAGS; before any JAX computation, which reads it."""
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError("--deterministic must take effect before JAX starts its backend")
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if DETERMINISTIC_FLAG not in flags:
+        os.environ["XLA_FLAGS"] = " ".join(flags + [DETERMINISTIC_FLAG])
 
 
 def config_help(cfg) -> str:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -431,7 +432,7 @@ def _run(cfg: trainer.TrainConfig, out: Path, resume: bool, progress: bool, prog
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
         "interactions": int(ts.decisions), "env_steps": int(ts.env_steps), **final_summary(final, base),
         "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]), "env_devices": n_devices,
-        "processes": jax.process_count(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""), "processes": jax.process_count(),
     }
     log(0, {"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
     if main:

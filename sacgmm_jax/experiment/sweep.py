@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -290,7 +291,7 @@ def _write_run(d: Path, r: sweep_spec.Run, records: list[dict], final: dict, bas
         # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
         # previous cell ran (with compile_ahead) or, for the first cell, before
         "wall_s": wall_s, "build_s": build_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),
-        "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "processes": jax.process_count(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""), "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "processes": jax.process_count(),
     }
     # summary.json is the run's done marker: written last, atomically.
     with distributed.atomic_write(d / "summary.json", "w") as f:

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# One device call: does a seed repeat its run on the GPU, with and without --deterministic, and
+# what does the flag cost? Two lever runs of one seed per mode; bench/compare_runs.py on each
+# pair; $OUT/determinism_<mode>.json and the runs' logs in $OUT/determinism_runs.tgz.
+#   STEPS=1024 bash bench/gpu_determinism.sh
+set -u
+work=/tmp/determinism; mkdir -p "$work" "${OUT:-/tmp}"
+for mode in default deterministic; do
+  flag=""; [ "$mode" = deterministic ] && flag=--deterministic
+  for rep in 1 2; do
+    start=$SECONDS
+    timeout "${RUN_TIMEOUT:-140}" python train.py --env lever --num-envs "${NUM_ENVS:-64}" --steps "${STEPS:-1024}" --no-progress \
+      $flag --overwrite --out "$work/${mode}_$rep" > "$work/${mode}_$rep.log" 2>&1
+    echo "$mode run $rep: rc=$? after $((SECONDS - start)) s"
+  done
+  python bench/compare_runs.py "$work/${mode}_1" "$work/${mode}_2" --json "${OUT:-/tmp}/determinism_$mode.json" \
+    | grep -E '"identical"|decisions|final_success' -A2 | head -n 12
+done
+tar czf "${OUT:-/tmp}/determinism_runs.tgz" -C "$work" --exclude=checkpoints .
