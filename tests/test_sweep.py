@@ -249,6 +249,11 @@ def test_only_runs_the_selected_runs(point, tmp_path):
     again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
                                 only={"agent": ["gmm"], "seed": [1]})
     assert again["skipped"] == 2 and len(calls) == 1
+    # A key that sets only the speed (trainer.SPEED_ONLY_KEYS) may differ: the run stays done.
+    cfg_file.write_text(text.replace("\nfinal_eval_batch: 0\n", "\nfinal_eval_batch: 7\n"))
+    again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+                                only={"agent": ["gmm"], "seed": [1]})
+    assert again["skipped"] == 2 and len(calls) == 1
     cfg_file.write_text(text + "retired_key: 1\n")
     with pytest.raises(ValueError, match=r"config no longer loads: unknown config key\(s\) \['retired_key'\]"):
         sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"]})

@@ -285,11 +285,13 @@ OUTPUTS = ("config.yaml", "skill.npz", "metrics.jsonl", "summary.json", "success
 
 
 def config_differences(saved: dict, cfg: trainer.TrainConfig) -> list[str]:
-    """'key: saved -> now' for every dotted key where a saved config.yaml differs from `cfg`."""
+    """'key: saved -> now' for every dotted key where a saved config.yaml differs from `cfg`, but
+    the keys that only set the speed (`trainer.SPEED_ONLY_KEYS`)."""
     now = config_lib.flatten_mapping(config_lib.to_dict(cfg))
     before = config_lib.flatten_mapping(saved) if isinstance(saved, dict) else {}
     return [f"{k}: {before.get(k, '(absent)')!r} -> {now.get(k, '(absent)')!r}"
-            for k in sorted(set(now) | set(before)) if before.get(k, "(absent)") != now.get(k, "(absent)")]
+            for k in sorted(set(now) | set(before))
+            if before.get(k, "(absent)") != now.get(k, "(absent)") and k not in trainer.SPEED_ONLY_KEYS]
 
 
 def _check_resumable(cfg: trainer.TrainConfig, out: Path) -> None:

@@ -65,14 +65,19 @@ def _is_done(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> bool:
     d = _run_dir(out, cell, r)
     if not (d / "summary.json").exists():
         return False
-    if _saved_config(d, type(r.cfg)) != config_lib.to_dict(r.cfg):
-        diff = run_lib.config_differences(_saved_config(d, type(r.cfg)), r.cfg)
+    diff = run_lib.config_differences(_saved_config(d, type(r.cfg)), r.cfg)
+    if diff:
         raise ValueError(f"{d} holds a finished run with a different config ({'; '.join(diff[:4])}): the spec "
                          "changed since it ran; give another --out, or --overwrite to delete the sweep's outputs")
     if not _same_model(d, r.cfg.env):
         raise ValueError(f"{d} holds a finished run made on another version of the {r.cfg.env!r} scene "
                          f"(envs/assets/ changed since it ran): use a new output directory (or delete that run)")
     return True
+
+
+def _what_it_computes(cfg: dict) -> str:
+    """A config as a key for runs that compute the same thing (the speed-only keys left out)."""
+    return yaml.safe_dump({k: v for k, v in cfg.items() if k not in trainer.SPEED_ONLY_KEYS})
 
 
 def _reuse(sources: list[str | Path], pending: list[tuple[sweep_spec.Cell, list[sweep_spec.Run]]], out: Path,
@@ -87,12 +92,12 @@ def _reuse(sources: list[str | Path], pending: list[tuple[sweep_spec.Cell, list[
         for summary in sorted((src / "cells").glob("*/*/summary.json")):
             cfg = _saved_config(summary.parent, cfg_type)
             if _same_model(summary.parent, cfg["env"]):
-                found.setdefault(yaml.safe_dump(cfg), summary.parent)
+                found.setdefault(_what_it_computes(cfg), summary.parent)
     still, n = [], 0
     for cell, runs in pending:
         left = []
         for r in runs:
-            src = found.get(yaml.safe_dump(config_lib.to_dict(r.cfg)))
+            src = found.get(_what_it_computes(config_lib.to_dict(r.cfg)))
             if src is None:
                 left.append(r)
                 continue

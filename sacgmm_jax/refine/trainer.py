@@ -32,6 +32,11 @@ from sacgmm_jax.refine.settings import RunSettings
 COLLECT_METRICS = ("train_reward", "episodes_done", "episodes_succeeded")
 
 
+# Config keys that change how fast a run goes, not what it computes (tests/test_trainer.py checks
+# the evaluation's batch), so a finished or resumed run may differ from the config in them.
+SPEED_ONLY_KEYS = ("final_eval_batch",)
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Everything a run needs. `interactions` counts decisions (transitions stored): env steps
