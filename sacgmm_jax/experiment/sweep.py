@@ -295,8 +295,9 @@ def _write_run(d: Path, r: sweep_spec.Run, records: list[dict], final: dict, bas
         "diverged": diverged, "values": r.values, "model": envs.model_digest(cfg.env),
         # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
         # previous cell ran (with compile_ahead) or, for the first cell, before
-        "wall_s": wall_s, "build_s": build_s, "group": group, "group_runs": group_runs, "device": str(jax.devices()[0]),
-        "xla_flags": os.environ.get("XLA_FLAGS", ""), "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "processes": jax.process_count(),
+        "wall_s": wall_s, "build_s": build_s, "group": group, "group_runs": group_runs,
+        "device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(),
+        "processes": jax.process_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
     # summary.json is the run's done marker: written last, atomically.
     with distributed.atomic_write(d / "summary.json", "w") as f:
