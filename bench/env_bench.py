@@ -7,7 +7,8 @@
 Timed call: jit(vmap(scan(step, 32))) with the env's expert aimed at the observed target, so the
 batch reaches the board and the contacts are real. Physics steps/s = env steps/s x substeps.
 Baselines on the same compiled MjModel: a single-thread `mj_step` loop and
-`mujoco.rollout.rollout` (32 trajectories a thread, at least 64; 1, 2 and all of the host's threads). The sensor frame is
+`mujoco.rollout.rollout` on 1, 2 and all of the host's threads (32 trajectories a thread, at
+least 64). The sensor frame is
 jit(vmap(env.sensor_image)), reported per image. Times are medians over >= 3 calls and >= 1 s.
 """
 from __future__ import annotations
