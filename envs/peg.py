@@ -9,7 +9,7 @@ edges (a rounded rim: a peg edge landing on the inner half of a bead is pushed t
 hole, one landing further out jams). Only explicit peg-board pairs collide (24 contact slots).
 
 Grasp model. The peg hangs from the gripper on a 6-DoF spring-damper mount at the grasp point
-(4000 N/m; 1 N m/rad about the horizontal axes, where a gel grasp lets a peg pivot, 8 N m/rad
+(4000 N/m; 0.5 N m/rad about the horizontal axes, where a gel grasp lets a peg pivot, 8 N m/rad
 about the vertical; overdamped). This stands for the compliance of the gel pads and the
 grasp: loads on the peg displace and tilt it in the hand, and it springs back when unloaded (a
 friction grasp creeps under MuJoCo's soft friction: BENCHMARKS.md, "The peg's grasp"). If the

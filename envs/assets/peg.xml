@@ -12,7 +12,7 @@
 
   <default>
     <geom contype="0" conaffinity="0"/>
-    <!-- Grasp compliance: 4000 N/m, 1 N m/rad about the horizontal axes (the gel lets a held peg
+    <!-- Grasp compliance: 4000 N/m, 0.5 N m/rad about the horizontal axes (the gel lets a held peg
          pivot) and 8 N m/rad about the vertical, overdamped, so jams do not rattle. -->
     <default class="mount_t">
       <joint stiffness="4000" damping="120"/>
@@ -21,7 +21,7 @@
       <joint stiffness="8" damping="0.3"/>
     </default>
     <default class="mount_pivot">
-      <joint stiffness="1" damping="0.3"/>
+      <joint stiffness="0.5" damping="0.3"/>
     </default>
     <default class="board">
       <geom type="box" group="2" material="board"/>

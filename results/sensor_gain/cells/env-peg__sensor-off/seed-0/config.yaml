@@ -11,7 +11,7 @@ chunk_iterations: 4
 eval_every: 512
 eval_episodes: 10
 final_eval_episodes: 100
-final_eval_batch: 0
+final_eval_batch: 100
 checkpoint_every: 2048
 residual_scale: 0.3
 demo_episodes: 20
