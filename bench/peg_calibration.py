@@ -7,8 +7,8 @@ N(0, sigma) per axis, in C MuJoCo (`PegEnv.c_episode`), from the env's own rando
 This is the calibration behind the defaults (3 mm clearance a side, 3 mm rim beads, 2 cm success
 depth): with sigma = 1 cm the open-loop expert should succeed ~20 % of the time (the rate the
 issue expects from a demo-fitted GMM without SAC), with sigma = 0 always. Measured on 100
-episodes (2-core CPU), sigma 0 / 5 mm / 1 cm / 2 cm: 100 / 78 / 29 / 6 % with 3 mm beads
-(another noise draw: 23 % at 1 cm; 95 % intervals are about +-9 %), 100 / 79 / 30 / 8 % with 4 mm.
+episodes (2-core CPU, 2026-12-18, the scene of that date), sigma 0 / 5 mm / 1 cm / 2 cm: 100 / 68
+/ 24 / 5 % with 3 mm beads, 100 / 91 / 38 / 9 % with 6 mm (95 % intervals are about +-9 %).
 """
 from __future__ import annotations
 
