@@ -8,8 +8,9 @@ Your own task (a worked one: `examples/button/`; the smallest, without physics:
 `tests/point_env.py`). `train.py --env package.module:factory` (and `make`, sweep specs'
 `env:`) imports `package.module` (from the repository root, where train.py runs) and calls
 `factory(config=None, **overrides) -> env`: the env class itself, or a function that builds
-one. `model_digest` reads `xml_name` and `assets` off the factory (a class has them; set them
-on a function) so a sweep reruns a run made on an edited scene. Subclassing `MjxEnv` gives the
+one. `model_digest` reads `xml_name`, `assets` and `behaviour_version` off the factory (a class
+has them; set them on a function) so a sweep reruns a run made on an edited scene, or on code
+whose reset / step measure something else (raise `behaviour_version` for that). Subclassing `MjxEnv` gives the
 MJCF loading (`assets / xml_name`), `physics` and `observation_spec`; any object with the
 attributes below works. The trainer uses only these:
 
@@ -169,6 +170,9 @@ class MjxEnv:
     config_class: ClassVar[type[EnvConfig]] = EnvConfig
     xml_name: ClassVar[str] = ""
     assets: ClassVar[Path] = ASSETS      # the folder of xml_name (a task outside envs/ keeps its own)
+    # Raise it when reset / step change what a finished run measured with the MJCF unchanged
+    # (placement, observations, success): model_digest folds it in, so a sweep reruns those runs.
+    behaviour_version: ClassVar[int] = 0
     image_channels: ClassVar[int] = 1
     action_size: ClassVar[int] = 3
 
@@ -249,7 +253,8 @@ def _lookup(name: str) -> Callable[..., MjxEnv]:
 
 def model_digest(name: str) -> str | None:
     """First 12 hex digits of the sha256 of env `name`'s MJCF in canonical form (comments and
-    layout whitespace dropped); None for an env without one.
+    layout whitespace dropped) and of its `behaviour_version` where that is not 0; None for an
+    env without an MJCF.
 
     Stored with a sweep's finished runs, so a run made on an edited scene is not taken for done."""
     factory = _lookup(name)
@@ -257,6 +262,9 @@ def model_digest(name: str) -> str | None:
     if not xml:
         return None
     canonical = ElementTree.canonicalize(from_file=str(getattr(factory, "assets", ASSETS) / xml), strip_text=True)
+    version = getattr(factory, "behaviour_version", 0)
+    if version:
+        canonical += f"\nbehaviour_version={version}"
     return hashlib.sha256(canonical.encode()).hexdigest()[:12]
 
 

@@ -78,6 +78,7 @@ class HandleTaskEnv(MjxEnv):
     """
 
     config_class: ClassVar[type[HandleTaskConfig]] = HandleTaskConfig
+    behaviour_version: ClassVar[int] = 2   # 2: the placement in x, y, z and the state of 2026-12-18
     camera_name: ClassVar[str] = ""
     pad_geoms: ClassVar[tuple[str, str]] = ("", "")
     handle_site: ClassVar[str] = "handle"

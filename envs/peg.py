@@ -99,6 +99,7 @@ class PegEnv(MjxEnv):
 
     config_class = PegConfig
     xml_name = "peg.xml"
+    behaviour_version = 2   # 2: the placement in x, y, z and the state of 2026-12-18
     image_channels = 6   # pressed per pad, then shear (u, v) per pad (envs.tactile)
 
     def __init__(self, config: PegConfig | None = None, **overrides):

@@ -228,6 +228,10 @@ def test_model_digest_ignores_comments_and_layout(tmp_path, monkeypatch):
     assert envs.model_digest("lever") == digest
     (tmp_path / "lever.xml").write_text(lever.replace('size="0.005 0.02 0.025"', 'size="0.005 0.01 0.025"'))
     assert envs.model_digest("lever") != digest
+    (tmp_path / "lever.xml").write_text(lever)
+    assert envs.model_digest("lever") == digest
+    monkeypatch.setattr(envs.LeverEnv, "behaviour_version", envs.LeverEnv.behaviour_version + 1)
+    assert envs.model_digest("lever") != digest  # same MJCF, code that measures something else
     with pytest.raises(ValueError, match="unknown env 'kitchen'"):
         envs.model_digest("kitchen")
 
