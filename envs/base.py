@@ -10,9 +10,9 @@ Your own task (a worked one: `examples/button/`; the smallest, without physics:
 `factory(config=None, **overrides) -> env`: the env class itself, or a function that builds
 one. `model_digest` reads `xml_name`, `assets` and `behaviour_version` off the factory (a class
 has them; set them on a function) so a sweep reruns a run made on an edited scene, or on code
-whose reset / step measure something else (raise `behaviour_version` for that). Subclassing `MjxEnv` gives the
-MJCF loading (`assets / xml_name`), `physics` and `observation_spec`; any object with the
-attributes below works. The trainer uses only these:
+whose reset / step measure something else (raise `behaviour_version` for that). Subclassing
+`MjxEnv` gives the MJCF loading (`assets / xml_name`), `physics` and `observation_spec`; any
+object with the attributes below works. The trainer uses only these:
 
 - `config_class` / `env.config`: a frozen dataclass subclassing `EnvConfig`, built with
   `replace_config` (unknown keys raise ValueError naming the valid ones). The trainer reads
