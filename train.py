@@ -19,7 +19,7 @@ import sys
 
 SHORT = {  # flag -> config key
     "env": "env", "agent": "agent", "num_envs": "num_envs", "seed": "seed", "steps": "interactions",
-    "noise": "noise", "reward": "reward", "demos": "demos",
+    "noise": "noise", "reward": "reward", "demos": "demos", "physics": "physics",
 }
 
 
@@ -35,6 +35,7 @@ def _parser():
     p.add_argument("--steps", help="interactions: SAC decisions stored (env steps for sac/resgmm)")
     p.add_argument("--noise", help="std (m) of the observed-target noise; 0 = noise-free ablation")
     p.add_argument("--reward", help="sparse | dense")
+    p.add_argument("--physics", help="MJX implementation: jax (default) | warp (NVIDIA GPUs, needs warp-lang)")
     p.add_argument("--demos", metavar="FILE", help="fit the skill to these demonstrations (.npz / .csv; "
                    "sacgmm_jax/refine/demo_file.py) instead of the env's scripted expert")
     p.add_argument("--no-sensor", dest="no_sensor", action="store_true", help="sensor-free ablation")

@@ -3,6 +3,7 @@
     python bench/env_bench.py --env peg                 # batches 1, 64 (CPU)
     python bench/env_bench.py --env peg --large         # adds 1024, 4096 (GPU only)
     python bench/env_bench.py --env peg --json out.json
+    python bench/env_bench.py --env peg --batch 64,1024,4096,16384 --physics jax,warp   # GPU
 
 Timed call: jit(vmap(scan(step, 32))) with the env's expert aimed at the observed target, so the
 batch reaches the board and the contacts are real. Physics steps/s = env steps/s x substeps.
@@ -10,6 +11,8 @@ Baselines on the same compiled MjModel: a single-thread `mj_step` loop and
 `mujoco.rollout.rollout` on 1, 2 and all of the host's threads (32 trajectories a thread, at
 least 64). The sensor frame is
 jit(vmap(env.sensor_image)), reported per image. Times are medians over >= 3 calls and >= 1 s.
+`--physics jax,warp` times MJX's JAX and Warp implementations in one process (Warp: warp-lang
+installed, its contact buffer sized for the largest batch), each row naming its own.
 """
 from __future__ import annotations
 
@@ -48,6 +51,7 @@ def timed(fn, *args, min_time: float = 1.0, min_calls: int = 3) -> tuple[float, 
 
 
 def bench_mjx(env, batch: int) -> dict:
+    """One row: env / physics steps/s of the expert's window and the sensor frame time at `batch`."""
     keys = jax.random.split(jax.random.key(0), batch)
     states = jax.jit(jax.vmap(env.reset))(keys)
 
@@ -62,6 +66,7 @@ def bench_mjx(env, batch: int) -> dict:
     img_compile_s, img_call_s = timed(image, states)
     env_sps = batch * WINDOW / call_s
     return {
+        "physics": env.config.physics,
         "batch": batch,
         "compile_s": round(compile_s, 2),
         "env_steps_per_s": round(env_sps, 1),
@@ -114,12 +119,14 @@ def main() -> None:
     parser.add_argument("--env", default="peg", help=f"one of {envs.names()}")
     parser.add_argument("--batch", default="1,64", help="comma-separated batch sizes")
     parser.add_argument("--large", action="store_true", help="also 1024 and 4096 (GPU)")
+    parser.add_argument("--physics", default="jax", help="comma-separated MJX implementations: jax, warp")
     parser.add_argument("--json", default=None, help="output (default bench/results/env_bench_<env>_<backend>.json)")
     args = parser.parse_args()
 
     env = envs.make(args.env)
     backend = jax.default_backend()
     batches = [int(b) for b in args.batch.split(",")] + ([1024, 4096] if args.large else [])
+    physics = args.physics.split(",")
     if backend == "cpu":
         skipped = [b for b in batches if b > CPU_MAX_BATCH]
         if skipped:
@@ -143,10 +150,12 @@ def main() -> None:
         "mjx": [],
     }
     print(json.dumps({k: v for k, v in result.items() if k != "mjx"}, indent=1))
-    for b in batches:
-        row = bench_mjx(env, b)
-        result["mjx"].append(row)
-        print(json.dumps(row))
+    for impl in physics:
+        impl_env = env if impl == "jax" else envs.make(args.env, physics=impl, warp_worlds=max(batches))
+        for b in batches:
+            row = bench_mjx(impl_env, b)
+            result["mjx"].append(row)
+            print(json.dumps(row))
     result["load_avg_1min_end"] = round(os.getloadavg()[0], 2)
 
     path = Path(args.json) if args.json else Path(__file__).parent / "results" / f"env_bench_{args.env}_{backend}.json"

@@ -4,7 +4,9 @@
 #
 #   bash bench/gpu_sweep.sh configs/sweeps/sacgmm_vs_gmm.yaml --only env=peg
 #
-# Resumes from results/<name>/ of the working tree (done runs are skipped), writes to a scratch
+# Resumes from results/<name>/ of the working tree, or from SWEEP_FROM (a directory; "none" starts
+# afresh, e.g. where results/<name>/ holds runs of an older scene that sweep.py refuses; done runs
+# are skipped), writes to a scratch
 # directory, and packs it as $OUT/sweep_<name>.tgz (unpack into results/<name>/ here). The sweep
 # gets SWEEP_TIMEOUT seconds (default 560, inside a 10-minute call); a cell cut by the timeout
 # leaves nothing, the cells before it are in the tarball.
@@ -13,7 +15,8 @@ spec=$1; shift
 name=$(python -c "import sys, pathlib, yaml; d = yaml.safe_load(open(sys.argv[1])); print(d.get('name', pathlib.Path(sys.argv[1]).stem))" "$spec")
 work=/tmp/sweep_$name
 mkdir -p "$work" "${OUT:-/tmp}"
-[ -d "results/$name" ] && cp -r "results/$name/." "$work/"
+from=${SWEEP_FROM:-results/$name}
+[ "$from" != none ] && [ -d "$from" ] && cp -r "$from/." "$work/"
 start=$SECONDS
 timeout "${SWEEP_TIMEOUT:-560}" python sweep.py "$spec" --out "$work" "$@" 2> "${OUT:-/tmp}/sweep_${name}_stderr.log"
 echo "sweep rc=$? after $((SECONDS - start)) s"

@@ -7,8 +7,8 @@
 import contextlib as _contextlib
 import io as _io
 
-# MJX prints "Failed to import warp" twice when warp-lang is absent; these envs use MJX's JAX
-# implementation, which needs no warp, so the first import of mujoco.mjx is kept quiet.
+# MJX prints "Failed to import warp" twice when warp-lang is absent; the envs' default physics is
+# MJX's JAX implementation, which needs no warp, so the first import of mujoco.mjx is kept quiet.
 with _contextlib.redirect_stdout(_io.StringIO()):
     from mujoco import mjx as _mjx  # noqa: F401
 

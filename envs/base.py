@@ -25,7 +25,8 @@ object with the attributes below works. The trainer uses only these:
   env's defaults for those five apply only when it is made directly; a task's own values for
   them (and any other config key) go in `train.yaml` beside its module, the config layer that
   `configs/envs/<env>.yaml` is for a built-in env;
-  `camera_fovy` is passed only when set, and needs that field.
+  `camera_fovy` is passed only when set, and needs that field; `physics` ("jax" | "warp", in
+  `EnvConfig`) likewise.
 - `action_size = 3`: the action is the TCP's Cartesian velocity (m/s); the skill's pose is 3-D.
 - `image_channels`: C of the sensor image (1 depth, 3 RGB, 2 or 6 tactile).
 - `reset(key, target_noise=None) -> State`, pure in `key` (a jax.random key; all randomness
@@ -116,6 +117,7 @@ class State:
 
 
 REWARDS = ("sparse", "dense")
+PHYSICS = ("jax", "warp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,12 +133,20 @@ class EnvConfig:
     image_size: int = 64
     reward: str = "sparse"          # "sparse" | "dense"
     success_reward: float = 1.0
+    physics: str = "jax"            # MJX implementation: "jax" | "warp" (NVIDIA's, needs warp-lang)
+    # physics="warp": the most envs one vmapped call steps. MJX-Warp keeps one contact buffer for
+    # all of them (this x the scene's contact slots); past it, contacts would be dropped.
+    warp_worlds: int = 16384
 
     @property
     def n_substeps(self) -> int:
         return max(1, round(self.ctrl_dt / self.sim_dt))
 
     def validate(self) -> None:
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {list(PHYSICS)}, got {self.physics!r}")
+        if self.warp_worlds < 1:
+            raise ValueError(f"warp_worlds must be >= 1, got {self.warp_worlds}")
         if self.reward not in REWARDS:
             raise ValueError(f"reward must be one of {list(REWARDS)}, got {self.reward!r}")
         if not self.target_noise >= 0:
@@ -181,7 +191,13 @@ class MjxEnv:
         self.config = replace_config(config, **overrides)
         self.mj_model = self._load_model()
         self.mj_model.opt.timestep = self.config.sim_dt
-        self.mjx_model = mjx.put_model(self.mj_model)
+        if self.config.physics == "warp":
+            _require_warp()
+            slots = mjx.make_data(mjx.put_model(self.mj_model))._impl.ncon   # the JAX implementation's, per env
+            self._warp_contacts = max(1, slots) * self.config.warp_worlds
+        self.mjx_model = mjx.put_model(self.mj_model, impl=self.config.physics)
+        if self.config.physics == "warp":
+            self.mjx_model = _quiet_solver_budget(self.mjx_model)
 
     def _load_model(self) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_path(str(self.assets / self.xml_name))
@@ -189,6 +205,13 @@ class MjxEnv:
     @property
     def dt(self) -> float:
         return self.config.ctrl_dt
+
+    def make_data(self, model: mjx.Model | None = None) -> mjx.Data:
+        """Fresh mjx.Data for `model` (default the env's own; a placed copy of it in lever / door).
+        Warp builds its Data from the MjModel (the placement is in the model the step gets)."""
+        if self.config.physics == "warp":
+            return mjx.make_data(self.mj_model, impl="warp", naconmax=self._warp_contacts)
+        return mjx.make_data(self.mjx_model if model is None else model)
 
     def reset(self, key: jax.Array, target_noise: jax.Array | None = None) -> State:
         """A fresh episode. target_noise overrides `config.target_noise` with a (traceable) std,
@@ -212,6 +235,34 @@ class MjxEnv:
     def observation_spec(self) -> dict[str, jax.ShapeDtypeStruct]:
         """Shapes and dtypes of `State.obs`, without running the env."""
         return jax.eval_shape(self.reset, jax.random.key(0)).obs
+
+
+def select(done: jax.Array, a, b):
+    """`a` where `done` else `b`, for pytrees of env states (a scalar `done` per env under vmap).
+    mjx.Data goes through `Data.where`, which keeps MJX-Warp's shared contact buffer whole."""
+    def pick(x, y):
+        return y.where(done, x) if isinstance(x, mjx.Data) else jnp.where(done, x, y)
+
+    return jax.tree.map(pick, a, b, is_leaf=lambda x: isinstance(x, mjx.Data))
+
+
+def _quiet_solver_budget(model: mjx.Model) -> mjx.Model:
+    """Warp prints a line whenever the solver stops at `iterations` / `ls_iterations`; the scenes
+    set small budgets on purpose (as the JAX implementation runs them, silently). Buffer
+    overflows (contacts past `warp_worlds`, constraints) still warn."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    keep = int(OverflowType.ALL & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS))
+    return model.replace(opt=model.opt.replace(_impl=model.opt._impl.replace(warn_overflow=keep)))
+
+
+def _require_warp() -> None:
+    """physics="warp" needs NVIDIA's warp-lang (MJX ships its own copy of mujoco_warp)."""
+    try:
+        import warp  # noqa: F401
+    except ImportError:
+        raise ValueError("physics='warp' needs the warp-lang package (pip install 'sacgmm-jax[gpu]'); "
+                         "physics='jax' needs nothing more") from None
 
 
 def is_unstable(data: mjx.Data) -> jax.Array:

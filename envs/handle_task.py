@@ -141,7 +141,7 @@ class HandleTaskEnv(MjxEnv):
         jitter = jnp.asarray(cfg.start_jitter)
         grip = target_obs + jnp.asarray(cfg.start_offset) + jax.random.uniform(k_grip, (3,), minval=-jitter, maxval=jitter)
         model = self.placed_model(object_pos)
-        data = mjx.make_data(model)
+        data = self.make_data(model)
         data = mjx.forward(model, data.replace(qpos=data.qpos.at[0:3].set(grip)))
         info = {
             "target_true": target_true,

@@ -147,7 +147,7 @@ class PegEnv(MjxEnv):
     @property
     def contact_slots(self) -> int:
         """Contact slots MJX allocates (and solves) in every physics step."""
-        return int(mjx.make_data(self.mjx_model)._impl.ncon)
+        return int(mjx.make_data(mjx.put_model(self.mj_model))._impl.ncon)   # of the JAX implementation
 
     def _tip_true(self, data: mjx.Data) -> jax.Array:
         """True peg-tip position (3,), which moves with the mount."""
@@ -180,7 +180,7 @@ class PegEnv(MjxEnv):
         tip_xy = observed[:2] + jax.random.uniform(k_start, (2,), minval=-cfg.start_range, maxval=cfg.start_range)
         tip_z = observed[2] + jax.random.uniform(k_height, (), minval=cfg.start_height[0], maxval=cfg.start_height[1])
         gripper = jnp.concatenate([tip_xy, tip_z[None]]) - self.tip_offset
-        data = mjx.make_data(self.mjx_model)
+        data = self.make_data()
         data = data.replace(
             qpos=data.qpos.at[:3].set(gripper),
             mocap_pos=data.mocap_pos.at[0].set(target),

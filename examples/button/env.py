@@ -123,7 +123,7 @@ class ButtonEnv(MjxEnv):
         start = target_obs + jnp.asarray(cfg.start_offset) + jax.random.uniform(
             k_start, (3,), minval=-jitter, maxval=jitter)
         model = self.placed_model(panel_pos)
-        data = mjx.make_data(model)
+        data = self.make_data(model)
         data = mjx.forward(model, data.replace(qpos=data.qpos.at[0:3].set(start)))
         info = {"target_true": target_true, "target_obs": target_obs, "panel_pos": panel_pos,
                 "step": jnp.array(0, jnp.int32)}

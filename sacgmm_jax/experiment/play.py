@@ -29,6 +29,7 @@ import numpy as np
 
 from envs import camera as camera_lib
 from envs import render
+from envs.base import select
 from sacgmm_jax.experiment import cli, deploy, run as run_lib
 from sacgmm_jax.refine import policy as policy_lib
 
@@ -72,10 +73,6 @@ def render_frame(env, cam: camera_lib.PinholeCamera, pos: jax.Array, xmat: jax.A
     return jnp.round(255.0 * jnp.moveaxis(rgb, 0, -1)).astype(jnp.uint8)
 
 
-def _select(done, a, b):
-    return jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
-
-
 def episode(env, cam, pos, xmat, every: int, policy: policy_lib.Policy, key: jax.Array, base: jax.Array) -> dict:
     """One deterministic episode of one robot on `key`: the policy (base False) or the base GMM
     (base True, a traced flag: both share one compile). Unbatched, so the SAC decision and the
@@ -102,7 +99,7 @@ def episode(env, cam, pos, xmat, every: int, policy: policy_lib.Policy, key: jax
         success = success | (live & (s2.metrics["success"] > 0.5))
         ret = ret + jnp.where(live, s2.reward, 0.0)
         steps = steps + live.astype(jnp.int32)
-        return (_select(done, s, s2), ws2, done | s2.done, success, ret, steps), None
+        return (select(done, s, s2), ws2, done | s2.done, success, ret, steps), None
 
     def block(carry, _):
         frame = render_frame(env, cam, pos, xmat, carry[0])

@@ -15,7 +15,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from envs.base import MjxEnv, State
+from envs.base import MjxEnv, State, select
 from sacgmm_jax.refine import adapt, skill_fit as skill_lib
 
 AGENTS = ("sacgmm", "resgmm", "sac", "gmm")
@@ -67,11 +67,6 @@ def sac_obs(env: MjxEnv, state: State, with_image: bool, time_aware: bool = Fals
     return obs
 
 
-def _select(done, a, b):
-    """a where done else b, leaf by leaf (done is a scalar: the tree is one env)."""
-    return jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
-
-
 def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, state: State,
              action: jax.Array, scales=None, base: bool | jax.Array = False) -> tuple[State, dict[str, jax.Array]]:
     """Run one decision of one env. action: (spec.action_dim,) in [-1, 1] (ignored by gmm).
@@ -106,7 +101,7 @@ def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, st
         reward = reward + jnp.where(live, s2.reward, 0.0)
         steps = steps + live.astype(jnp.int32)
         success = success | (live & (s2.metrics["success"] > 0.5))
-        return (_select(done, s, s2), reward, steps, success, done | s2.done), None
+        return (select(done, s, s2), reward, steps, success, done | s2.done), None
 
     init = (state, jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool))
     (state, reward, steps, success, _), _ = jax.lax.scan(body, init, None, length=spec.window)

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.base import REWARDS, MjxEnv, State
+from envs.base import PHYSICS, REWARDS, MjxEnv, State, select
 from sacgmm_jax.refine import adapt, agents, demo_file
 from sacgmm_jax.rl import replay, sac
 from sacgmm_jax.refine import skill_fit as skill_lib
@@ -69,6 +69,7 @@ class TrainConfig:
     episode_steps: int = 300
     image_size: int = 64
     camera_fovy: float = 0.0       # lever / door: the sensor camera's vertical field of view (deg); 0: the MJCF's
+    physics: str = "jax"           # MJX implementation: "jax" | "warp" (NVIDIA GPUs; BENCHMARKS.md, "Warp")
     # The fraction of the episode left in the SAC state, and the time limit treated as terminal
     # (Pardo et al., 2018): without a clock the critic values a state by whether it would *ever*
     # succeed (BENCHMARKS.md, "Time-aware critic"). False is the paper's state.
@@ -110,6 +111,8 @@ class TrainConfig:
             raise ValueError(f"residual_scale must be >= 0, got {self.residual_scale}")
         if not 0 <= self.camera_fovy < 180:
             raise ValueError(f"camera_fovy must be in [0, 180) degrees (0: the MJCF's), got {self.camera_fovy}")
+        if self.physics not in PHYSICS:
+            raise ValueError(f"unknown physics {self.physics!r}; valid: {list(PHYSICS)}")
         if self.camera_fovy and self.env == "peg":
             raise ValueError(f"camera_fovy sets the lever's and door's camera; peg has none (got {self.camera_fovy})")
         if self.buffer_capacity < self.num_envs:
@@ -136,7 +139,8 @@ class TrainConfig:
     def env_overrides(self) -> dict:
         return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
                 "episode_steps": self.episode_steps, "image_size": self.image_size,
-                **({"camera_fovy": self.camera_fovy} if self.camera_fovy else {})}
+                **({"camera_fovy": self.camera_fovy} if self.camera_fovy else {}),
+                **({"physics": self.physics} if self.physics != "jax" else {})}
 
 
 @struct.dataclass
@@ -200,8 +204,7 @@ def _reset(env: MjxEnv, key: jax.Array, settings: RunSettings | None) -> State:
 
 
 def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array, settings: RunSettings | None) -> State:
-    fresh = _reset(env, key, settings)
-    return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, state)
+    return select(done, _reset(env, key, settings), state)
 
 
 def observe(su: Setup, s: State) -> dict:
