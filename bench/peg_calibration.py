@@ -26,6 +26,7 @@ from mujoco import mjx
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
 from envs import expert  # noqa: E402
+from envs.base import take  # noqa: E402
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -60,7 +61,7 @@ def main() -> None:
     for sigma in (float(s) for s in args.sigma.split(",")):
         wins, lengths = 0, []
         for i in range(args.episodes):
-            one = jax.tree.map(lambda x: x[i], starts)
+            one = take(starts, i)
             target = np.asarray(one.info["target_true"])
             aim = jnp.asarray(target + sigma * rng.normal(size=3), jnp.float32)
             success, steps = env.c_episode(

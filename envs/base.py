@@ -246,6 +246,12 @@ def select(done: jax.Array, a, b):
     return jax.tree.map(pick, a, b, is_leaf=lambda x: isinstance(x, mjx.Data))
 
 
+def take(tree, index):
+    """`tree[index]` leaf by leaf for a pytree of batched env states (one env: an int index).
+    mjx.Data goes through `Data[index]`, which leaves MJX-Warp's shared contact buffer whole."""
+    return jax.tree.map(lambda x: x[index], tree, is_leaf=lambda x: isinstance(x, mjx.Data))
+
+
 def _quiet_solver_budget(model: mjx.Model) -> mjx.Model:
     """Warp prints a line whenever the solver stops at `iterations` / `ls_iterations`; the scenes
     set small budgets on purpose (as the JAX implementation runs them, silently). Buffer

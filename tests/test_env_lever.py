@@ -6,6 +6,7 @@ import pytest
 
 import envs
 import handle_task_checks as checks
+from envs.base import take
 from envs.expert_demos import collect_demos
 from envs.lever import LeverConfig, LeverEnv
 from sacgmm_jax.refine.trainer import TrainConfig
@@ -40,7 +41,7 @@ def test_structure_and_spec(lever):
 
 
 def test_action_shape_error(lever):
-    state = jax.tree.map(lambda x: x[0], lever.reset(checks.keys(0)))
+    state = take(lever.reset(checks.keys(0)), 0)
     with pytest.raises(ValueError, match=r"\(3,\)"):
         lever.env.step(state, jnp.zeros(4))
 
@@ -108,7 +109,7 @@ def test_collect_demos(lever):
 
 
 def test_dense_reward_shapes_reach_grasp_and_slide(lever):
-    state = jax.tree.map(lambda x: x[0], lever.reset(checks.keys(60)))
+    state = take(lever.reset(checks.keys(60)), 0)
     dense = LeverEnv(reward="dense")
     dist = float(np.linalg.norm(state.data.site_xpos[dense._handle] - state.data.qpos[:3]))
     reach = 0.25 * (1 - np.tanh(10 * dist))

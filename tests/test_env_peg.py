@@ -14,7 +14,7 @@ from mujoco import mjx
 
 import envs
 from envs import expert
-from envs.base import ASSETS
+from envs.base import ASSETS, take
 from envs.expert_demos import collect_demos, load_demos, save_demos
 
 B = 4
@@ -71,8 +71,8 @@ def test_builds_in_c_and_mjx(env):
 
 def test_structure_shapes_and_vmap(env, fns, states):
     spec = env.observation_spec()
-    one = jax.tree.map(lambda x: x[0], states)
-    stepped = jax.tree.map(lambda x: x[0], fns[1](states, states.info["target_true"]))
+    one = take(states, 0)
+    stepped = take(fns[1](states, states.info["target_true"]), 0)
     assert jax.tree.structure(one) == jax.tree.structure(stepped)
     for k, s in spec.items():
         assert states.obs[k].shape == (B, *s.shape) and states.obs[k].dtype == s.dtype
@@ -142,7 +142,7 @@ def test_reward_sparse_and_dense(env):
 
 
 def test_bad_action_or_target_shape(env, states):
-    one = jax.tree.map(lambda x: x[0], states)
+    one = take(states, 0)
     with pytest.raises(ValueError, match=r"action must have shape \(3,\).*got \(4, 3\)"):
         env.step(one, jnp.zeros((4, 3)))
     with pytest.raises(ValueError, match=r"target must have shape \(3,\).*got \(2,\)"):
@@ -177,7 +177,7 @@ def c_policy(env):
 def c_starts(fns):
     """20 reset states (board and start randomised) from the MJX reset, as single states."""
     batches = [fns[0](jax.random.split(k, B)) for k in jax.random.split(jax.random.key(7), 5)]
-    return [jax.tree.map(lambda x: x[i], b) for b in batches for i in range(B)]
+    return [take(b, i) for b in batches for i in range(B)]
 
 
 def test_expert_with_true_target_succeeds_in_c(env, c_policy, c_starts):
@@ -208,7 +208,7 @@ def test_mjx_expert_matches_c(env, fns, states, c_policy):
         done_at[newly] = t + 1
     assert np.all(done_at > 0), done_at
     for i in range(B):
-        one = jax.tree.map(lambda x: x[i], states)
+        one = take(states, i)
         target = np.asarray(one.info["target_true"])
         success, steps = env.c_episode(mjx.get_data(env.mj_model, one.data), target, c_policy(target))
         assert success and abs(steps - done_at[i]) <= 2
@@ -226,8 +226,14 @@ def contact_rollout(fns, states):
     return _rollout(step, states, states.info["target_true"] + offsets, 70, press)
 
 
-def _in_contact(state):
-    return np.asarray(jnp.min(state.data._impl.contact.dist, axis=-1) < 0)
+def _in_contact(env, state):
+    """(B,) whether each env's peg penetrates the board, by C MuJoCo's collision of the same
+    positions (the same test for MJX's JAX and Warp implementations, whose contact buffers differ)."""
+    out = []
+    for d in mjx.get_data(env.mj_model, state.data):
+        mujoco.mj_forward(env.mj_model, d)
+        out.append(d.ncon > 0 and d.contact.dist.min() < 0)
+    return np.array(out)
 
 
 def test_tactile_blank_in_free_space(env, fns, states, contact_rollout):
@@ -238,7 +244,7 @@ def test_tactile_blank_in_free_space(env, fns, states, contact_rollout):
     assert blank.shape == (6, 64, 64) and np.all(np.abs(np.asarray(states.obs["image"]) - blank) < 1e-5)
     touched, free = np.zeros(B, bool), 0
     for s in contact_rollout[1:30]:
-        touched |= _in_contact(s)
+        touched |= _in_contact(env, s)
         img = np.asarray(image(s))
         assert np.all(img[~touched][:, :2] < 0.2e-3 / env.sensor.scale)
         assert np.all(np.abs(img[~touched][:, 2:] - 0.5) < 0.2e-3 / (2 * env.sensor.shear_scale))
@@ -299,7 +305,7 @@ def test_tactile_shear_shows_the_size_of_the_error(env, fns, states):
 def test_image_every_refreshes_on_schedule(contact_rollout):
     """With image_every=2, step recomputes obs["image"] on even steps only."""
     env2 = envs.make("peg", image_every=2)
-    jammed = jax.tree.map(lambda x: x[1], contact_rollout[-1])  # step 70, pushing on the rim
+    jammed = take(contact_rollout[-1], 1)  # step 70, pushing on the rim
     stale = jammed.replace(obs={**jammed.obs, "image": jnp.zeros_like(jammed.obs["image"])})
     step = jax.jit(lambda s: env2.step(s, jnp.array([0.0, 0.0, -0.05])))
     odd = step(stale)
@@ -311,7 +317,7 @@ def test_image_every_refreshes_on_schedule(contact_rollout):
 
 def test_sensor_off_gives_zeros(states):
     off = envs.make("peg", sensor=False)
-    img = off.sensor_image(jax.tree.map(lambda x: x[0], states))
+    img = off.sensor_image(take(states, 0))
     assert img.shape == (6, 64, 64) and not np.any(np.asarray(img))
 
 

@@ -16,7 +16,7 @@ from mujoco import mjx
 
 import envs
 from envs import expert
-from envs.base import select
+from envs.base import select, take
 from sacgmm_jax.refine.trainer import TrainConfig
 
 HAS_WARP = importlib.util.find_spec("warp") is not None
@@ -67,7 +67,7 @@ def test_warp_peg_expert_inserts_like_c():
         gain=cfg.expert_gain, max_speed=cfg.max_speed))
     c_states = jax.jit(jax.vmap(ref.reset))(keys)
     for i in range(B):
-        one = jax.tree.map(lambda x: x[i], c_states)
+        one = take(c_states, i)
         target = np.asarray(one.info["target_true"], np.float32)
         success, steps = ref.c_episode(mjx.get_data(ref.mj_model, one.data), target,
                                        lambda pose, aim=target: policy(pose.astype(np.float32), aim))
