@@ -193,11 +193,10 @@ class MjxEnv:
         self.mj_model.opt.timestep = self.config.sim_dt
         if self.config.physics == "warp":
             _require_warp()
-            slots = mjx.make_data(mjx.put_model(self.mj_model))._impl.ncon   # the JAX implementation's, per env
-            self._warp_contacts = max(1, slots) * self.config.warp_worlds
-        self.mjx_model = mjx.put_model(self.mj_model, impl=self.config.physics)
-        if self.config.physics == "warp":
-            self.mjx_model = _quiet_solver_budget(self.mjx_model)
+            self._warp_contacts = max(1, self.contact_slots) * self.config.warp_worlds
+            self.mjx_model = _quiet_solver_budget(mjx.put_model(self.mj_model, impl="warp"))
+        else:
+            self.mjx_model = mjx.put_model(self.mj_model)
 
     def _load_model(self) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_path(str(self.assets / self.xml_name))
@@ -205,6 +204,11 @@ class MjxEnv:
     @property
     def dt(self) -> float:
         return self.config.ctrl_dt
+
+    @property
+    def contact_slots(self) -> int:
+        """Contact slots per env that MJX's JAX implementation allocates (and solves) every step."""
+        return int(mjx.make_data(mjx.put_model(self.mj_model))._impl.ncon)
 
     def make_data(self, model: mjx.Model | None = None) -> mjx.Data:
         """Fresh mjx.Data for `model` (default the env's own; a placed copy of it in lever / door).

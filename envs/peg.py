@@ -144,11 +144,6 @@ class PegEnv(MjxEnv):
             rim.size = [r, 0, 0]
         return spec.compile()
 
-    @property
-    def contact_slots(self) -> int:
-        """Contact slots MJX allocates (and solves) in every physics step."""
-        return int(mjx.make_data(mjx.put_model(self.mj_model))._impl.ncon)   # of the JAX implementation
-
     def _tip_true(self, data: mjx.Data) -> jax.Array:
         """True peg-tip position (3,), which moves with the mount."""
         return data.xpos[self.peg_body] + data.xmat[self.peg_body] @ self.tip_offset
