@@ -11,6 +11,10 @@ over that without it, at contact decisions (peg) or at every decision after the 
 door: their cameras always see the scene). On the peg a third regressor gets the grasp mount's
 6-D pose (privileged, diagnosis only): the tactile image is a function of that pose, so it bounds
 what any rendering of the grasp could tell, and the gap to it is what the image's encoding loses.
+`by_offset` splits the contact residuals by the size of the true lateral error, and
+`sensor_range_ratio` is the ratio an ideal sensor would reach that reads the lateral error
+exactly while its size is under T mm and adds nothing beyond (the state-only regressor's
+prediction there): how far the jam's physics must carry the error for a given ratio.
 
     python bench/tactile_probe.py --env peg --episodes 1024 --steps 3000 --json out.json
 """
@@ -90,6 +94,33 @@ def fit(data, idx_fit, idx_test, use_image: bool, steps: int, sd, extra=None) ->
     return pred * sd
 
 
+OFFSET_BINS_MM = (0, 8, 12, 16, 20, 25, 1000)
+SENSOR_RANGES_MM = (15, 18, 20, 22, 25, 31)
+
+
+def by_offset(err: np.ndarray, truth: np.ndarray) -> list[dict]:
+    """Lateral RMSE (mm, per axis) of residuals `err` (n, 2) in bins of |truth| (n, 2), in m."""
+    size = 1000 * np.linalg.norm(truth, axis=-1)
+    rows = []
+    for lo, hi in zip(OFFSET_BINS_MM[:-1], OFFSET_BINS_MM[1:]):
+        sel = (size >= lo) & (size < hi)
+        if sel.any():
+            rows.append({"offset_mm": [lo, hi], "n": int(sel.sum()),
+                         "rmse_mm_xy": round(float(1000 * np.sqrt((err[sel] ** 2).mean())), 2)})
+    return rows
+
+
+def sensor_range_ratio(state_err: np.ndarray, truth: np.ndarray, state_rmse_mm: float) -> dict:
+    """Ratio to the state-only RMSE of an ideal sensor that reads the lateral error exactly while
+    |error| < T and adds nothing beyond (the state-only residual there); per T in mm."""
+    size = 1000 * np.linalg.norm(truth, axis=-1)
+    out = {}
+    for t in SENSOR_RANGES_MM:
+        err = np.where((size < t)[:, None], 0.0, state_err)
+        out[str(t)] = round(float(1000 * np.sqrt((err ** 2).mean())) / state_rmse_mm, 3)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="peg", choices=["peg", "lever", "door"])
@@ -133,16 +164,20 @@ def main() -> None:
     variants = [("image+state", True, None), ("state only", False, None)]
     if "mount" in data:  # an upper bound: the mount's 6-D pose, of which the tactile image is a function
         variants.append(("mount pose+state", False, data["mount"]))
+    idx_test = np.flatnonzero(live & test_ep)
+    c = contact[idx_test]
+    truth = data["error"][idx_test][c][:, :2]
     for name, use_image, extra_input in variants:
-        idx_test = np.flatnonzero(live & test_ep)
         pred = fit(data, idx_fit, idx_test, use_image, args.steps, sd, extra_input)
         err = pred - data["error"][idx_test]
-        c = contact[idx_test]
         result[name] = {
             "rmse_mm_contact": (1000 * np.sqrt((err[c] ** 2).mean(0))).round(2).tolist(),
             "rmse_mm_free": (1000 * np.sqrt((err[~c] ** 2).mean(0))).round(2).tolist(),
         }
         result[name]["rmse_mm_xy_contact"] = round(float(1000 * np.sqrt((err[c][:, :2] ** 2).mean())), 2)
+        result[name]["by_offset_contact"] = by_offset(err[c][:, :2], truth)
+        if name == "state only":
+            result["sensor_range_ratio"] = sensor_range_ratio(err[c][:, :2], truth, result[name]["rmse_mm_xy_contact"])
         print(name, result[name], flush=True)
     result["lateral_ratio"] = round(result["image+state"]["rmse_mm_xy_contact"]
                                     / result["state only"]["rmse_mm_xy_contact"], 3)

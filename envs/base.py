@@ -80,6 +80,7 @@ from xml.etree import ElementTree
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from flax import struct
 from mujoco import mjx
 
@@ -273,6 +274,33 @@ def _require_warp() -> None:
     except ImportError:
         raise ValueError("physics='warp' needs the warp-lang package (pip install 'sacgmm-jax[gpu]'); "
                          "physics='jax' needs nothing more") from None
+
+
+def world_welded_geoms(mj_model: mujoco.MjModel, root: int) -> np.ndarray:
+    """Ids of the geoms of body `root` and its descendants that are welded to the world."""
+    body = mj_model.geom_bodyid
+    return np.flatnonzero((mj_model.body_rootid[body] == root) & (mj_model.body_weldid[body] == 0))
+
+
+def pose_geoms(data: mjx.Data, mj_model: mujoco.MjModel, geoms: np.ndarray) -> mjx.Data:
+    """`data` with the world poses of `geoms` computed from their bodies' poses in `data`.
+
+    MJX's Warp implementation poses the geoms of bodies welded to the world once, from the
+    model, and then leaves them, so an object placed per episode through a batched `body_pos`
+    (the handle tasks) would collide and render at the model's place. Its reset calls this after
+    the forward pass, and Warp keeps the poses from then on; the JAX implementation computes the
+    same values itself every step.
+    """
+    if len(geoms) == 0:
+        return data
+    body = mj_model.geom_bodyid[geoms]
+    rot = np.zeros((len(geoms), 9))
+    for i, g in enumerate(geoms):
+        mujoco.mju_quat2Mat(rot[i], mj_model.geom_quat[g])
+    xmat = data.xmat[body]
+    pos = data.xpos[body] + jnp.einsum("gij,gj->gi", xmat, jnp.asarray(mj_model.geom_pos[geoms], xmat.dtype))
+    mat = xmat @ jnp.asarray(rot.reshape(-1, 3, 3), xmat.dtype)
+    return data.replace(geom_xpos=data.geom_xpos.at[geoms].set(pos), geom_xmat=data.geom_xmat.at[geoms].set(mat))
 
 
 def is_unstable(data: mjx.Data) -> jax.Array:

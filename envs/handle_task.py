@@ -10,7 +10,9 @@ observed with noise, and the gripper starts at `start_offset` (+ `start_jitter`)
 the observation error. MJX overwrites a mocap body's pose after its kinematic tree pass, so bodies *below* a
 mocap body stay at their model positions (C MuJoCo moves them). The object's root is therefore a
 plain world body whose `body_pos` is swapped into the `mjx.Model` that steps each env
-(`placed_model`); under `vmap` that model is batched in `body_pos` only.
+(`placed_model`); under `vmap` that model is batched in `body_pos` only. The geoms welded to
+that root are posed once more after the reset's forward pass (`envs.base.pose_geoms`), which
+the Warp implementation needs.
 
 Grasp reflex: the fingers are not part of the action. A beam-break sensor (one `mjx.ray` from one
 pad's centre to the other's that sees only the handle's geom group) closes both fingers once the
@@ -29,7 +31,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs import camera
-from envs.base import EnvConfig, MjxEnv, State, is_unstable
+from envs.base import EnvConfig, MjxEnv, State, is_unstable, pose_geoms, world_welded_geoms
 
 GRASP_GROUP = (0, 0, 0, 1, 0, 0)  # the beam sees geom group 3 only: the handle
 SCENE_GROUPS = (1, 1, 1, 1, 0, 0)
@@ -93,6 +95,7 @@ class HandleTaskEnv(MjxEnv):
         self._base = self._id(mujoco.mjtObj.mjOBJ_BODY, self.object_base)
         if m.body_parentid[self._base] != 0 or m.body_mocapid[self._base] >= 0:
             raise ValueError(f"{self.object_base!r} must be a non-mocap child of the world body")
+        self._base_geoms = world_welded_geoms(m, self._base)
         joint = self._id(mujoco.mjtObj.mjOBJ_JOINT, self.object_joint)
         self.progress_adr = int(m.jnt_qposadr[joint])
         nominal = mujoco.MjData(m)
@@ -143,6 +146,7 @@ class HandleTaskEnv(MjxEnv):
         model = self.placed_model(object_pos)
         data = self.make_data(model)
         data = mjx.forward(model, data.replace(qpos=data.qpos.at[0:3].set(grip)))
+        data = self.pose_base_geoms(data)
         info = {
             "target_true": target_true,
             "target_obs": target_obs,
@@ -195,6 +199,11 @@ class HandleTaskEnv(MjxEnv):
     def placed_model(self, object_pos: jax.Array) -> mjx.Model:
         """The mjx.Model with the object's base at `object_pos` (3,)."""
         return self.mjx_model.replace(body_pos=self.mjx_model.body_pos.at[self._base].set(object_pos))
+
+    def pose_base_geoms(self, data: mjx.Data) -> mjx.Data:
+        """`data` with the geoms welded to the object's base posed from the base's pose in `data`
+        (`envs.base.pose_geoms`; call after a forward or kinematics pass of a placed model)."""
+        return pose_geoms(data, self.mj_model, self._base_geoms)
 
     def c_model(self, object_pos: np.ndarray) -> mujoco.MjModel:
         """A fresh C MjModel of this task with the object's base at `object_pos` (3,)."""

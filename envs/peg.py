@@ -219,10 +219,13 @@ class PegEnv(MjxEnv):
     def step(self, state: State, action: jax.Array) -> State:
         _check_vector("action", action)
         cfg = self.config
-        action = jnp.clip(action, -cfg.max_speed, cfg.max_speed)  # a NaN action blows up: failure
+        # A non-finite action ends the episode as a failure, whichever physics runs: Warp's
+        # actuator clamp turns a NaN control into a finite force, so it would not blow up there.
+        bad_action = ~jnp.all(jnp.isfinite(action))
+        action = jnp.clip(jnp.nan_to_num(action), -cfg.max_speed, cfg.max_speed)
         data = self.physics(state.data, action)
         target = state.info["target_true"]
-        unstable = is_unstable(data)
+        unstable = is_unstable(data) | bad_action
         tip = self._tip_true(data)
         success, lost = self.outcome(tip, data.qpos[self.mount_qpos], target)
         success, lost = success & ~unstable, lost & ~unstable

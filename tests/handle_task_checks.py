@@ -33,7 +33,7 @@ class Compiled:
 
 def compile_env(env: HandleTaskEnv) -> Compiled:
     def kinematic(state):
-        return mjx.kinematics(env.placed_model(state.info["object_pos"]), state.data)
+        return env.pose_base_geoms(mjx.kinematics(env.placed_model(state.info["object_pos"]), state.data))
 
     def kinematic_image(state):
         return env.sensor_image(state.replace(data=kinematic(state)))

@@ -16,7 +16,7 @@ from mujoco import mjx
 
 import envs
 from envs import expert
-from envs.base import select, take
+from envs.base import select, take, world_welded_geoms
 from sacgmm_jax.refine.trainer import TrainConfig
 
 HAS_WARP = importlib.util.find_spec("warp") is not None
@@ -89,3 +89,41 @@ def test_warp_select_keeps_the_shared_contact_buffer():
     assert merged.data._impl.contact__dist.shape == a.data._impl.contact__dist.shape
     stepped = jax.jit(jax.vmap(env.step))(merged, jnp.zeros((B, 3)))
     assert np.all(np.isfinite(np.asarray(stepped.data.qpos)))
+
+
+@pytest.mark.parametrize("name", ["lever", "door"])
+def test_pose_geoms_reproduces_the_forward_pass(name):
+    """`pose_geoms` computes the placed object's world-welded geoms as MJX-JAX's forward pass
+    does (the values Warp would otherwise leave at the model's place), and moves them when the
+    base's pose in the data moves."""
+    env = envs.make(name)
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(3), B))
+    geoms = world_welded_geoms(env.mj_model, env._base)
+    assert len(geoms) > 0
+    wiped = states.data.replace(geom_xpos=states.data.geom_xpos.at[:, geoms].set(0.0),
+                                geom_xmat=states.data.geom_xmat.at[:, geoms].set(0.0))
+    posed = jax.vmap(env.pose_base_geoms)(wiped)
+    np.testing.assert_allclose(posed.geom_xpos, states.data.geom_xpos, atol=1e-6)
+    np.testing.assert_allclose(posed.geom_xmat, states.data.geom_xmat, atol=1e-6)
+    shifted = jax.vmap(env.pose_base_geoms)(wiped.replace(xpos=wiped.xpos.at[:, env._base, 0].add(0.03)))
+    np.testing.assert_allclose(shifted.geom_xpos[:, geoms, 0] - states.data.geom_xpos[:, geoms, 0], 0.03, atol=1e-6)
+
+
+@needs_warp
+@pytest.mark.parametrize("name", ["lever", "door"])
+def test_warp_places_the_object_and_renders_it_like_jax(name):
+    """Under Warp the object's base geoms sit where the episode placed them (Warp poses geoms
+    welded to the world only from the model), and the sensor image is the JAX implementation's."""
+    keys = jax.random.split(jax.random.key(41), B)
+    warp, ref = envs.make(name, physics="warp", warp_worlds=B), envs.make(name)
+    w, j = jax.jit(jax.vmap(warp.reset))(keys), jax.jit(jax.vmap(ref.reset))(keys)
+    geoms = world_welded_geoms(ref.mj_model, ref._base)
+    np.testing.assert_allclose(w.data.geom_xpos[:, geoms], j.data.geom_xpos[:, geoms], atol=1e-6)
+    step_w = jax.jit(jax.vmap(lambda s: warp.step(s, warp.expert_action(s, s.info["target_true"]))))
+    step_j = jax.jit(jax.vmap(lambda s: ref.step(s, ref.expert_action(s, s.info["target_true"]))))
+    for _ in range(10):
+        w, j = step_w(w), step_j(j)
+    np.testing.assert_allclose(w.data.geom_xpos[:, geoms], j.data.geom_xpos[:, geoms], atol=1e-6)
+    image_w, image_j = jax.jit(jax.vmap(warp.sensor_image))(w), jax.jit(jax.vmap(ref.sensor_image))(j)
+    off = np.abs(np.asarray(image_w) - np.asarray(image_j)) > 0.01
+    assert off.mean() < 0.03, off.mean()

@@ -34,7 +34,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs import camera
-from envs.base import EnvConfig, MjxEnv, State, is_unstable
+from envs.base import EnvConfig, MjxEnv, State, is_unstable, pose_geoms, world_welded_geoms
 
 CAMERA_GROUPS = (1, 0, 1, 0, 0, 0)   # the table and the panel; not the pusher itself
 
@@ -97,6 +97,7 @@ class ButtonEnv(MjxEnv):
         super().__init__(config, **overrides)
         m = self.mj_model
         self._panel = m.body("panel").id
+        self._panel_geoms = world_welded_geoms(m, self._panel)   # posed at reset, for Warp
         self._button_adr = int(m.jnt_qposadr[m.joint("button").id])
         nominal = mujoco.MjData(m)
         mujoco.mj_forward(m, nominal)
@@ -125,6 +126,7 @@ class ButtonEnv(MjxEnv):
         model = self.placed_model(panel_pos)
         data = self.make_data(model)
         data = mjx.forward(model, data.replace(qpos=data.qpos.at[0:3].set(start)))
+        data = pose_geoms(data, self.mj_model, self._panel_geoms)
         info = {"target_true": target_true, "target_obs": target_obs, "panel_pos": panel_pos,
                 "step": jnp.array(0, jnp.int32)}
         state = State(
