@@ -15,6 +15,7 @@ import pytest
 
 import envs
 import train
+from envs.base import select
 from examples.button import env as button
 from sacgmm_jax.refine import agents
 from test_noise_leak import N_FIT, N_TEST, heldout_r2
@@ -51,7 +52,7 @@ def aimed_episodes(env, keys, offsets):
 
         def body(s, _):
             s2 = env.step(s, env.expert_action(s, aim))
-            s2 = jax.tree.map(lambda a, b: jnp.where(s.done, a, b), s, s2)   # freeze once done
+            s2 = select(s.done, s, s2)   # freeze once done
             return s2, (s2.metrics["success"], s2.metrics["pressed"])
 
         last, (success, pressed) = jax.lax.scan(body, s, None, length=env.config.episode_steps)
