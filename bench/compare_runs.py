@@ -32,7 +32,9 @@ def compare(a: Path, b: Path) -> dict:
                     first_diff = {"decisions": x.get("decisions"), "kind": x.get("kind"), "key": k}
             elif x[k] != y[k] and first_diff is None:
                 first_diff = {"decisions": x.get("decisions"), "kind": x.get("kind"), "key": k}
-    sa, sb = (json.loads((r / "summary.json").read_text()) for r in (a, b))
+    # A run killed before its end has no summary: its logged records are still compared.
+    sa, sb = (json.loads((r / "summary.json").read_text()) if (r / "summary.json").exists() else {}
+              for r in (a, b))
     fa, fb = (np.asarray(next((x["outcomes"] for x in rs[::-1] if x.get("kind") == "final"), []), float)
               for rs in (ra, rb))
     out = {
@@ -41,7 +43,8 @@ def compare(a: Path, b: Path) -> dict:
         "identical": first_diff is None and len(ra) == len(rb),
         "first_difference": first_diff,
         "max_abs_difference": {k: v for k, v in max_diff.items() if v > 0},
-        "final_success": [sa["final"]["success"], sb["final"]["success"]],
+        "finished": [bool(sa), bool(sb)],
+        "final_success": [s.get("final", {}).get("success") for s in (sa, sb)],
         "wall_s": [sa.get("wall_s"), sb.get("wall_s")],
         "xla_flags": [sa.get("xla_flags"), sb.get("xla_flags")],
     }

@@ -19,6 +19,7 @@ from flax import struct
 from mujoco import mjx
 
 BACKGROUND_RGB = (0.0, 0.0, 0.0)
+HIGHEST = jax.lax.Precision.HIGHEST  # full float32, not TF32 (the GPU default): pixel-exact rays
 
 
 @struct.dataclass
@@ -89,7 +90,7 @@ def make_camera(
 def world_rays(cam: PinholeCamera, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
     """Ray origin (3,) and world-frame directions (H, W, 3) at the camera's current pose."""
     origin = data.cam_xpos[cam.cam_id]
-    dirs = cam.dirs @ data.cam_xmat[cam.cam_id].T
+    dirs = jnp.matmul(cam.dirs, data.cam_xmat[cam.cam_id].T, precision=HIGHEST)
     return origin, dirs
 
 
@@ -101,7 +102,8 @@ def cast(cam: PinholeCamera, model: mjx.Model, data: mjx.Data) -> tuple[jax.Arra
     def one(vec):
         return mjx.ray(model, data, origin, vec, geomgroup=cam.geomgroup)
 
-    dist, geom = jax.vmap(one)(dirs.reshape(h * w, 3))
+    with jax.default_matmul_precision("highest"):  # mjx.ray's own frame transforms
+        dist, geom = jax.vmap(one)(dirs.reshape(h * w, 3))
     dist = jnp.where(geom >= 0, dist, cam.far)
     return dist.reshape(h, w), geom.reshape(h, w)
 
@@ -151,10 +153,10 @@ def rgb_image(
     g = jnp.maximum(geom, 0)
     points = origin + dirs * dist[..., None]
     xmat = data.geom_xmat[g]  # (H, W, 3, 3)
-    local = jnp.einsum("hwji,hwj->hwi", xmat, points - data.geom_xpos[g])
+    local = jnp.einsum("hwji,hwj->hwi", xmat, points - data.geom_xpos[g], precision=HIGHEST)
     kind = jnp.asarray(model.geom_type)[g]
     normal_local = jax.vmap(jax.vmap(_local_normal))(kind, model.geom_size[g], local)
-    normal = jnp.einsum("hwij,hwj->hwi", xmat, normal_local)
+    normal = jnp.einsum("hwij,hwj->hwi", xmat, normal_local, precision=HIGHEST)
     view = dirs / jnp.linalg.norm(dirs, axis=-1, keepdims=True)
     norm = jnp.linalg.norm(normal, axis=-1, keepdims=True)
     normal = jnp.where(norm > 1e-9, normal / jnp.maximum(norm, 1e-9), -view)
@@ -162,7 +164,7 @@ def rgb_image(
     light = jnp.asarray(light_dir, dtype=jnp.float32)
     light = light / jnp.linalg.norm(light)
     head = jnp.clip(-jnp.sum(normal * view, -1), 0.0, 1.0)
-    sun = jnp.clip(-normal @ light, 0.0, 1.0)
+    sun = jnp.clip(-jnp.matmul(normal, light, precision=HIGHEST), 0.0, 1.0)
     shade = ambient + (1.0 - ambient) * (0.5 * head + 0.5 * sun)
     matid = jnp.asarray(model.geom_matid)[g]
     colour = jnp.where((matid >= 0)[..., None], model.mat_rgba[jnp.maximum(matid, 0), :3], model.geom_rgba[g, :3])
@@ -175,7 +177,7 @@ def project(cam: PinholeCamera, data: mjx.Data, point: jax.Array) -> tuple[jax.A
 
     Pixel centres are at integer + 0.5; `floor` gives the index of the pixel that shows it.
     """
-    local = data.cam_xmat[cam.cam_id].T @ (point - data.cam_xpos[cam.cam_id])
+    local = jnp.matmul(data.cam_xmat[cam.cam_id].T, point - data.cam_xpos[cam.cam_id], precision=HIGHEST)
     depth = -local[2]
     h, w = cam.shape
     col = 0.5 * w + cam.focal * local[0] / depth

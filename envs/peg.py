@@ -146,7 +146,7 @@ class PegEnv(MjxEnv):
 
     def _tip_true(self, data: mjx.Data) -> jax.Array:
         """True peg-tip position (3,), which moves with the mount."""
-        return data.xpos[self.peg_body] + data.xmat[self.peg_body] @ self.tip_offset
+        return data.xpos[self.peg_body] + jnp.matmul(data.xmat[self.peg_body], self.tip_offset, precision=jax.lax.Precision.HIGHEST)
 
     def _pose(self, data: mjx.Data) -> jax.Array:
         return data.qpos[:3] + self.tip_offset

@@ -36,6 +36,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+HIGHEST = jax.lax.Precision.HIGHEST  # full float32, not TF32 (the GPU default): a blank image stays blank
+
 
 @dataclasses.dataclass(frozen=True)
 class TactileSensor:
@@ -83,10 +85,11 @@ class TactileSensor:
         geomgroup = tuple(int(g == self.object_group) for g in range(mujoco.mjNGROUP))
         xpos = d.geom_xpos[self.pad_geoms]      # (P, 3)
         xmat = d.geom_xmat[self.pad_geoms]      # (P, 3, 3)
-        pnt = xpos[:, None, :] + jnp.einsum("pij,pnj->pni", xmat, self.origins)
-        vec = jnp.broadcast_to(jnp.einsum("pij,pj->pi", xmat, self.direction)[:, None, :], pnt.shape)
+        pnt = xpos[:, None, :] + jnp.einsum("pij,pnj->pni", xmat, self.origins, precision=HIGHEST)
+        vec = jnp.broadcast_to(jnp.einsum("pij,pj->pi", xmat, self.direction, precision=HIGHEST)[:, None, :], pnt.shape)
         cast = jax.vmap(lambda p, v: mjx.ray(m, d, p, v, geomgroup, True, self.exclude_body)[0])
-        dist = cast(pnt.reshape(-1, 3), vec.reshape(-1, 3)).reshape(self.reference.shape)
+        with jax.default_matmul_precision("highest"):  # mjx.ray's own frame transforms
+            dist = cast(pnt.reshape(-1, 3), vec.reshape(-1, 3)).reshape(self.reference.shape)
         return jnp.where((dist < 0) | (dist > self.reach), self.reach, dist)
 
     def shear(self, d: mjx.Data) -> jax.Array:
@@ -96,10 +99,10 @@ class TactileSensor:
         pad_r, pad_t = d.geom_xmat[self.pad_geoms], d.geom_xpos[self.pad_geoms]          # (P, 3, 3), (P, 3)
         obj_r, obj_t = d.xmat[self.object_body], d.xpos[self.object_body]
         held = jnp.nan_to_num(self.contact)
-        world = obj_t + jnp.einsum("ij,pnj->pni", obj_r, held)                           # (P, N, 3)
-        now = jnp.einsum("pji,pnj->pni", pad_r, world - pad_t[:, None, :])               # in the pad frame
+        world = obj_t + jnp.einsum("ij,pnj->pni", obj_r, held, precision=HIGHEST)        # (P, N, 3)
+        now = jnp.einsum("pji,pnj->pni", pad_r, world - pad_t[:, None, :], precision=HIGHEST)  # pad frame
         ref = self.origins + self.direction[:, None, :] * self.reference.reshape(p, h * w, 1)
-        disp = jnp.einsum("pkj,pnj->pkn", self.axes, now - ref)                          # (P, 2, N)
+        disp = jnp.einsum("pkj,pnj->pkn", self.axes, now - ref, precision=HIGHEST)       # (P, 2, N)
         disp = jnp.where(jnp.isnan(self.contact[:, None, :, 0]), 0.0, disp)
         return disp.reshape(p, 2, h, w)
 

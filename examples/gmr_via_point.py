@@ -7,9 +7,9 @@ example
   1. fits SEDS to a few demonstrations of a LASA handwriting shape and takes its joint GMM,
   2. rolls the field out with `lax.scan` (`ds.rollout`) from every demo's start (`vmap`),
   3. picks a via-point beside the reproduced path, takes `grad` of a rollout loss with
-     respect to every component's mean (`vmap` over components) and moves the mean with
-     the largest gradient by Adam steps (`jit`), so that every path passes through the
-     via-point and still ends at the target,
+     respect to every component's mean, runs Adam on each component's mean (one `lax.scan`
+     per component, `vmap` over components, `jit`) and keeps the component that ends lowest,
+     so that every path passes through the via-point and still ends at the target,
   4. prints how far the paths pass from the via-point before and after, and what the
      library's stability check says about the adapted mixture.
 
@@ -130,11 +130,9 @@ def main(argv=None) -> dict:
     path0 = np.asarray(jax.jit(rollout, static_argnums=(2, 3))(joint, starts[0], args.dt, n_steps))
     via = jnp.asarray(beside(path0, args.offset), jnp.float32)  # (d,)
 
-    # Which component to move: the one whose mean the loss is most sensitive to. The gradient
-    # w.r.t. every component's mean in one call: vmap over k of grad at delta = 0 -> (K, 2d).
+    # How sensitive the loss is to each component's mean: vmap over k of grad at delta = 0 -> (K, 2d).
     grads = jax.jit(jax.vmap(lambda k: jax.grad(objective)(zero, joint, k, starts, via)))(jnp.arange(n_comp))
     grad_norms = jnp.linalg.norm(grads, axis=-1)
-    k = int(jnp.argmax(grad_norms))
 
     costs = jax.jit(batched_costs, static_argnums=(3, 4))
     via_sq, end_sq = costs(joint, starts, via, args.dt, n_steps)
@@ -144,15 +142,23 @@ def main(argv=None) -> dict:
 
     opt = optax.adam(optax.cosine_decay_schedule(args.lr, args.iters))
 
-    @jax.jit
-    def update(delta, opt_state):
-        value, g = jax.value_and_grad(objective)(delta, joint, k, starts, via)
-        updates, opt_state = opt.update(g, opt_state)
-        return optax.apply_updates(delta, updates), opt_state, value
+    def optimise(k):
+        """Adam on component k's mean delta, one `lax.scan` -> (delta (2d,), final loss ())."""
+        def update(carry, _):
+            delta, opt_state = carry
+            g = jax.grad(objective)(delta, joint, k, starts, via)
+            updates, opt_state = opt.update(g, opt_state)
+            return (optax.apply_updates(delta, updates), opt_state), None
 
-    delta, opt_state = zero, opt.init(zero)
-    for _ in range(args.iters):
-        delta, opt_state, _ = update(delta, opt_state)
+        (delta, _), _ = jax.lax.scan(update, (zero, opt.init(zero)), None, length=args.iters)
+        return delta, objective(delta, joint, k, starts, via)
+
+    # Which component to move: the loss is not convex in a mean (a path's closest point jumps), so
+    # the largest gradient at delta = 0 is no sure pick; every component's whole Adam run at once
+    # (vmap over k) and the one that ends lowest is.
+    deltas, final_losses = jax.jit(jax.vmap(optimise))(jnp.arange(n_comp))
+    k = int(jnp.argmin(final_losses))
+    delta = deltas[k]
 
     adapted = move_mean(joint, k, delta)
     via_sq_after, end_sq_after = costs(adapted, starts, via, args.dt, n_steps)
@@ -166,14 +172,15 @@ def main(argv=None) -> dict:
         shape=args.shape, component=k, via=np.asarray(via), delta=np.asarray(delta),
         via_dist_before=np.sqrt(np.asarray(via_sq)), via_dist_after=np.sqrt(np.asarray(via_sq_after)),
         end_dist_before=np.sqrt(np.asarray(end_sq)), end_dist_after=np.sqrt(np.asarray(end_sq_after)),
-        grad=np.asarray(grads[k]), component_grad_norms=np.asarray(grad_norms),
+        grad=np.asarray(grads[k]), component_grad_norms=np.asarray(grad_norms), final_losses=np.asarray(final_losses),
         via_sq_vmap=np.asarray(via_sq), via_sq_loop=via_sq_loop,
         stable_before=report_before.stable, stable_after=report_after.stable, seconds=seconds,
     )
     before, after = figures["via_dist_before"], figures["via_dist_after"]
     print(f"{args.shape}: K={n_comp}, {len(starts)} starts, {n_steps} Euler steps of {args.dt} s, "
           f"via-point {np.round(figures['via'], 1)} mm")
-    print("  |grad| w.r.t. each component's mean: " + " ".join(f"{g:.3g}" for g in grad_norms)
+    print("  |grad| w.r.t. each component's mean: " + " ".join(f"{g:.3g}" for g in grad_norms))
+    print("  loss after moving each one: " + " ".join(f"{v:.3g}" for v in final_losses)
           + f"; moving component {k}")
     print(f"  via-point distance  before {before.mean():6.2f} mm (max {before.max():.2f})   "
           f"after {after.mean():6.3f} mm (max {after.max():.3f})   {before.mean() / after.mean():.0f}x closer")

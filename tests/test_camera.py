@@ -184,7 +184,8 @@ np.save(sys.argv[2], frames)
 
 def test_render_rollout_gif(tmp_path):
     gif, npy = tmp_path / "roll.gif", tmp_path / "frames.npy"
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": str(Path(__file__).parents[1])}
+    path = os.pathsep.join(filter(None, [str(Path(__file__).parents[1]), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": path}
     proc = subprocess.run([sys.executable, "-c", RENDER_SCRIPT, str(gif), str(npy)], env=env,
                           capture_output=True, text=True, timeout=120)
     if proc.returncode == 3:

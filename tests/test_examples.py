@@ -33,11 +33,14 @@ def seds_lasa(tmp_path_factory):
 def test_via_point_is_reached(via_point):
     before, after = via_point["via_dist_before"], via_point["via_dist_after"]
     # The via-point sits 8 mm beside the path from start 0; every path gets there. Over seeds
-    # 0-7 at this size: at least 19x closer, at most 0.75 mm away, ends within 1.6 mm.
+    # 0-7 at this size (CPU, 2026-12-23): at least 15x closer, at most 0.71 mm away, ends within
+    # 0.33 mm of the target.
     assert 6.0 < before[0] <= 8.0 + 1e-3 and before.min() > 3.0
-    assert before.mean() / after.mean() >= 5.0
-    assert after.max() < 2.0
-    assert via_point["end_dist_after"].max() < 3.0  # the end-point term keeps the target
+    assert before.mean() / after.mean() >= 10.0
+    assert after.max() < 1.5
+    assert via_point["end_dist_after"].max() < 1.0  # the end-point term keeps the target
+    # The component moved is the one whose own Adam run ends lowest.
+    assert via_point["component"] == int(np.argmin(via_point["final_losses"]))
 
 
 def test_via_point_gradient_and_vmap(via_point):

@@ -128,6 +128,9 @@ def _episodes(rec: Recorder, window: int):
 
 def test_policy_commands_the_velocities_of_the_trainers_evaluation(tiny_run, loaded):
     cfg, policy = tiny_run.cfg, loaded.policy
+    # On a GPU the networks' matmuls run in TF32 and the batched evaluation sums them in another
+    # order than one policy step (H100, 2026-12-23: 2.5e-5 m/s apart); on the CPU 1e-5 holds.
+    atol = 1e-5 if jax.default_backend() == "cpu" else 5e-5
     keys = run_lib.episode_keys(jax.random.key(11), 0, cfg.eval_episodes)   # the compiled batch size
     step, base_step = jax.jit(policy_lib.step), jax.jit(policy_lib.base_step)
 
@@ -150,14 +153,14 @@ def test_policy_commands_the_velocities_of_the_trainers_evaluation(tiny_run, loa
             for pose, image in zip(poses, images):
                 v, ws = (base_step if base else step)(policy, ws, pose, target, image)
                 out.append(np.asarray(v))
-            np.testing.assert_allclose(np.stack(out), vels, atol=1e-5, rtol=0)
+            np.testing.assert_allclose(np.stack(out), vels, atol=atol, rtol=0)
             adapted = max(adapted, float(np.max(np.abs(np.stack(
                 [np.asarray(base_step(policy, ws, p, target)[0]) for p in poses]) - vels))))
             assert int(ws.step) == len(poses) and int(ws.counter) == len(poses) % cfg.window
         if not base:   # the adapted mixture commands other velocities than the base one
             assert adapted > 1e-4
             targets, poses, vels, images = (np.stack(x) for x in zip(*episodes))
-            np.testing.assert_allclose(batched(targets, poses, images), vels, atol=1e-5, rtol=0)
+            np.testing.assert_allclose(batched(targets, poses, images), vels, atol=atol, rtol=0)
 
 
 def test_loader_restores_the_agent_and_holds_no_env(tiny_run, loaded):

@@ -29,7 +29,7 @@ def _holder(directory: Path) -> subprocess.Popen:
     code = ("import sys, time; from sacgmm_jax.experiment import rundir; "
             "rundir.lock(sys.argv[1]); print('locked', flush=True); time.sleep(120)")
     p = subprocess.Popen([sys.executable, "-c", code, str(directory)], cwd=ROOT, stdout=subprocess.PIPE, text=True,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))})
     assert p.stdout.readline().strip() == "locked"
     return p
 

@@ -6,6 +6,7 @@ import pytest
 from scipy.linalg import expm
 from scipy.stats import multivariate_normal
 
+from sacgmm_jax._compat import full_float32
 from sacgmm_jax.skill import trajectories as D
 from sacgmm_jax.skill import ds, metrics as ds_metrics, gmr, seds, stability
 from sacgmm_jax.skill.gmm import Gmm, to_gmr
@@ -27,6 +28,7 @@ def _random_params(key, k, d, scale=1.5):
 def test_random_raw_parameters_are_stable():
     eps, k_max, n_keys = 0.05, 5, 16
 
+    @full_float32  # the check's own P A: in TF32 (a GPU's default) it is off by ~1e-3 of |A|
     def worst(key, sample_key, k, d, learn_lyapunov):
         # K = k as a k_max model whose extra components have prior exactly 0 (one compilation per d).
         params = _random_params(key, k_max, d)

@@ -10,6 +10,7 @@ import json
 import shutil
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -281,6 +282,11 @@ def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path, processes):
     spec = dict(SPEC, exclude=[{"seed": 1, "noise": 0.0}, {"agent": "sac"}])
     multiprocess.run(f"import test_sweep; test_sweep.run_point_sweep({spec!r}, {str(tmp_path)!r})",
                      processes=processes, devices_per_process=4 // processes, timeout=300)
+    reference = swept["out"]
+    if jax.default_backend() != "cpu":  # the sharded runs are on CPU devices: compare CPU with CPU
+        reference = tmp_path / "one_cpu"
+        multiprocess.run(f"import test_sweep; test_sweep.run_point_sweep({spec!r}, {str(reference)!r})",
+                         processes=1, devices_per_process=1, timeout=300)
     compared = 0
     for cell in swept["cells"]:
         for r in cell.runs:
@@ -290,7 +296,7 @@ def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path, processes):
                 continue
             summary = json.loads((d / "summary.json").read_text())
             assert (summary["devices"], summary["processes"]) == (4, processes)
-            assert_same_records(records(d), records(swept["out"] / "cells" / cell.name / r.name))
+            assert_same_records(records(d), records(reference / "cells" / cell.name / r.name))
             compared += 1
     assert compared == 6
 

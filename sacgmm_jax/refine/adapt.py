@@ -35,6 +35,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import logsumexp
 
+from sacgmm_jax._compat import full_float32
 from sacgmm_jax.skill.gmm import Gmm
 
 
@@ -85,6 +86,7 @@ def action_dim(n_components: int, dim: int, cfg: DeltaConfig) -> int:
     return sum(_section_sizes(n_components, dim, cfg))
 
 
+@full_float32
 def _cov_factor(chol: jax.Array, a: jax.Array, cfg: DeltaConfig, cov_scale) -> jax.Array:
     """Changed Cholesky factors (K, m, m) of `chol` for the covariance part `a` of the action."""
     k, m, _ = chol.shape
@@ -99,6 +101,7 @@ def _cov_factor(chol: jax.Array, a: jax.Array, cfg: DeltaConfig, cov_scale) -> j
     return chol @ factor
 
 
+@full_float32
 def apply_delta(base: Gmm, action: jax.Array, cfg: DeltaConfig, scales=None) -> Gmm:
     """Adapted mixture for one action.
 

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from sacgmm_jax._compat import full_float32
 from sacgmm_jax.skill import gmm as gmm_lib
 from sacgmm_jax.skill import gmr, seds
 
@@ -78,15 +79,14 @@ def fit_skill(key: jax.Array, demos: dict, cfg: SkillConfig) -> tuple[Skill, sed
     return Skill(gmm=seds.to_gmm(model), goal_offset=jnp.asarray(goal_offset, jnp.float32)), info
 
 
+@full_float32
 def velocity(cond: gmr.Conditional, skill: Skill, pose: jax.Array, target: jax.Array) -> jax.Array:
     """GMR velocity (3,) at `pose` (3,) for an observed `target` (3,); cond from `condition`."""
-    # Full float32 matmuls: TF32 (the GPU default) visibly perturbs the regression.
-    with jax.default_matmul_precision("highest"):
-        return gmr.predict(cond, pose - target - skill.goal_offset)
+    return gmr.predict(cond, pose - target - skill.goal_offset)
 
 
+@full_float32
 def condition(gmm: gmm_lib.Gmm) -> gmr.Conditional:
     """xdot | x conditioning of a joint (x, xdot) mixture, computed once per adaptation."""
     d = gmm.means.shape[-1] // 2
-    with jax.default_matmul_precision("highest"):
-        return gmr.condition(gmm, tuple(range(d)), tuple(range(d, 2 * d)))
+    return gmr.condition(gmm, tuple(range(d)), tuple(range(d, 2 * d)))

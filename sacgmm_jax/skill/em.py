@@ -18,6 +18,7 @@ from jax import lax
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import logsumexp
 
+from sacgmm_jax._compat import full_float32
 from sacgmm_jax.skill.gmm import Gmm
 
 _LLOYD_STEPS = 10  # k-means refinement of the seeds; EM does the rest
@@ -159,6 +160,7 @@ def _run_one(key, x, weights, n_components, max_iter, tol, reg):
 
 
 @functools.partial(jax.jit, static_argnames=("n_components", "n_restarts"))
+@full_float32
 def fit_em_jit(
     key: jax.Array,
     x: jax.Array,

@@ -44,7 +44,7 @@ class Gmm:
 
     @property
     def covariances(self) -> jax.Array:
-        return self.chol @ jnp.swapaxes(self.chol, -1, -2)
+        return jnp.matmul(self.chol, jnp.swapaxes(self.chol, -1, -2), precision=jax.lax.Precision.HIGHEST)
 
 
 def _check_shapes(priors, means, covariances) -> tuple[int, int]:
@@ -220,4 +220,4 @@ def sample(gmm: Gmm, key: jax.Array, n: int) -> jax.Array:
     key_comp, key_noise = jax.random.split(key)
     comp = jax.random.categorical(key_comp, gmm.log_priors, shape=(n,))
     eps = jax.random.normal(key_noise, (n, gmm.dim), dtype=gmm.means.dtype)
-    return gmm.means[comp] + jnp.einsum("nij,nj->ni", gmm.chol[comp], eps)
+    return gmm.means[comp] + jnp.einsum("nij,nj->ni", gmm.chol[comp], eps, precision=jax.lax.Precision.HIGHEST)

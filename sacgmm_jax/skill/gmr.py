@@ -20,7 +20,7 @@ from jax.scipy.linalg import solve_triangular
 from sacgmm_jax.skill.gmm import Gmm, check_indices
 
 # Full float32 contractions: at these sizes TF32 (the GPU default) saves nothing and visibly
-# perturbs the regression (BENCHMARKS.md, "GMR precision on the GPU").
+# perturbs the regression (BENCHMARKS.md, "Float32 precision on the GPU").
 HIGHEST = jax.lax.Precision.HIGHEST
 
 

@@ -37,7 +37,7 @@ import optax
 import optax.tree_utils as otu
 from flax import struct
 
-from sacgmm_jax._compat import enable_x64
+from sacgmm_jax._compat import enable_x64, full_float32
 from sacgmm_jax.skill.em import fit_em_jit
 from sacgmm_jax.skill.gmm import Gmm, log_pdf, log_responsibilities, responsibilities
 
@@ -133,6 +133,7 @@ def _raw_from_chol(chol: jax.Array) -> jax.Array:
     return jnp.tril(chol, -1) + raw_diag[..., None] * jnp.eye(chol.shape[-1], dtype=chol.dtype)
 
 
+@full_float32
 def stable_matrices(b: jax.Array, w: jax.Array, eps) -> jax.Array:
     """A = -(b b^T + eps I) + (w - w^T). b, w (..., d, d) -> (..., d, d), sym(A) <= -eps I."""
     eye = jnp.eye(b.shape[-1], dtype=b.dtype)
@@ -140,6 +141,7 @@ def stable_matrices(b: jax.Array, w: jax.Array, eps) -> jax.Array:
     return -(b @ bt + eps * eye) + (w - jnp.swapaxes(w, -1, -2))
 
 
+@full_float32
 def lyapunov_matrix(lyap_raw: jax.Array) -> jax.Array:
     """(d, d) raw -> SPD P with trace d (its scale is not identifiable) and condition number
     at most about d / _LYAP_FLOOR, so A_k = P^-1 S_k stays well conditioned in float32."""
@@ -150,6 +152,7 @@ def lyapunov_matrix(lyap_raw: jax.Array) -> jax.Array:
     return d * (p + _LYAP_FLOOR * jnp.eye(d, dtype=p.dtype)) / (1.0 + d * _LYAP_FLOOR)
 
 
+@full_float32
 def constrain(params: SedsParams, eps, learn_lyapunov: bool = False) -> SedsModel:
     """Raw parameters -> model, in the same units. eps: () contraction margin.
 
@@ -178,12 +181,14 @@ def marginal(model: SedsModel) -> Gmm:
     return Gmm(log_priors=model.log_priors, means=model.means, chol=model.chol)
 
 
+@full_float32
 def velocity(model: SedsModel, x: jax.Array) -> jax.Array:
     """f(x) = sum_k h_k(x) A_k x. x (d,) -> (d,). h_k in log space, so finite far away."""
     h = jnp.exp(log_responsibilities(marginal(model), x))
     return jnp.einsum("k,kij,j->i", h, model.a, x)
 
 
+@full_float32
 def to_gmm(model: SedsModel) -> Gmm:
     """The joint GMM over (x, xdot) (2d dims) whose GMR xdot | x equals `velocity`.
 
@@ -230,6 +235,7 @@ def objective_value(model: SedsModel, x, xdot, mask, objective: str) -> jax.Arra
     return jnp.sum(jnp.where(mask, per_point, 0.0)) / jnp.sum(w)
 
 
+@full_float32
 def init_params(joint: Gmm, x, xdot, mask, eps, reg) -> SedsParams:
     """Raw parameters from an EM fit `joint` over (x, xdot) (2d dims) of the same data.
 
@@ -332,6 +338,7 @@ def _scales(x, xdot, mask):
         "n_components", "objective", "learn_lyapunov", "fit_gating", "max_iter", "em_restarts", "em_max_iter"
     ),
 )
+@full_float32
 def fit_seds_jit(
     key: jax.Array,
     x: jax.Array,

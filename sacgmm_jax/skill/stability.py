@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sacgmm_jax._compat import full_float32
 from sacgmm_jax.skill import gmr, seds
 from sacgmm_jax.skill.gmm import Gmm
 
@@ -79,6 +80,7 @@ class StabilityReport:
         return ("stable: " if self.stable else "NOT shown stable: ") + "; ".join(parts)
 
 
+@full_float32
 def linear_maps(model) -> tuple[jax.Array, jax.Array, jax.Array]:
     """(A (K, d, d), b (K, d), P (d, d)) of a `SedsModel` or of a joint `Gmm` over (x, xdot)."""
     if isinstance(model, seds.SedsModel):
@@ -117,6 +119,7 @@ def sample_box(model) -> tuple[np.ndarray, np.ndarray]:
     return centre - half, centre + half
 
 
+@full_float32
 def check_stability(model, samples=None, key=None, *, n_samples: int = 1000, offset_tol: float = 1e-6):
     """Check the stability conditions of `model` (a SedsModel or a joint Gmm over (x, xdot)).
 
