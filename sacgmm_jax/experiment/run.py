@@ -96,7 +96,7 @@ def prepare(cfg: trainer.TrainConfig, demos: dict | None = None, report=None,
             demos = load_demos(env, cfg)
         if report is not None:
             report(f"building the program: the {cfg.env} skill, then XLA compiles the evaluation and the training "
-                   "chunk (about 1-3 min on a CPU, less on a GPU) ...")
+                   "chunk (about 1-3 min, on a CPU or a GPU) ...")
         skill = caches.fit_skill_cached(jax.random.key(cfg.skill.demo_seed), demos, cfg.skill, cfg.cache_dir)
         if report is not None:
             report(skill_verdict(skill, demos))
