@@ -40,6 +40,7 @@ def _parser():
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
     cli.add_determinism_flag(p)
+    cli.add_compile_cache_flag(p)
     from sacgmm_jax.experiment import distributed
 
     distributed.add_flags(p)
@@ -77,9 +78,12 @@ def main(argv: list[str] | None = None) -> int:
         import jax
 
         from sacgmm_jax.experiment import distributed, sweep, sweep_spec
+        from sacgmm_jax.refine.trainer import TrainConfig
 
-        distributed.initialize_from_flags(args)
         spec = sweep_spec.SweepSpec.load(args.spec, overrides)
+        if args.compile_cache:
+            cli.use_compile_cache(spec.base.get("cache_dir", TrainConfig.cache_dir))
+        distributed.initialize_from_flags(args)
         out = args.out or f"results/{spec.name}"
         result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
                                  only=only, compile_ahead=args.compile_ahead, reuse=args.reuse,

@@ -46,6 +46,7 @@ def _parser():
     p.add_argument("--overwrite", action="store_true", help="delete the run in --out (its outputs only) and start again")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     cli.add_determinism_flag(p)
+    cli.add_compile_cache_flag(p)
     from sacgmm_jax.experiment import distributed
 
     distributed.add_flags(p)
@@ -103,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg, args = parse(sys.argv[1:] if argv is None else argv)
         if args.deterministic:
             cli.use_deterministic_kernels()
+        if args.compile_cache:
+            cli.use_compile_cache(cfg.cache_dir)
         from sacgmm_jax.experiment import distributed, run as run_lib
 
         distributed.initialize_from_flags(args)

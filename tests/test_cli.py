@@ -1,9 +1,17 @@
-"""train.py's command line: config layering and clear errors (no compilation here)."""
+"""train.py's command line: config layering and clear errors (no compilation here, but for the
+compile cache's tiny programs in subprocesses)."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import train
 from sacgmm_jax.refine import skill_fit as skill_lib
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _error(capsys, argv):
@@ -77,3 +85,36 @@ def test_deterministic_flag_sets_xla_flags_before_the_backend():
     assert "RuntimeError: --deterministic must take effect before JAX starts its backend" in r.stderr
     cfg, args = train.parse(["--env", "lever", "--deterministic"])
     assert args.deterministic and cfg.env == "lever"
+
+
+CACHED_RUN = """
+import os, sys
+import jax, jax.numpy as jnp
+from sacgmm_jax.experiment import cli
+hits = []
+jax.monitoring.register_event_listener(lambda event, **kw: hits.append(event) if event.endswith("cache_hits") else None)
+cli.use_compile_cache(sys.argv[1])
+y = jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.arange(12.0).reshape(3, 4))
+print(len(hits), float(y.sum()).hex())
+"""
+
+
+def test_compile_cache_is_kept_and_hit_by_the_next_process(tmp_path):
+    def run(extra_env=None):
+        env = {**os.environ, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_ENABLE_COMPILATION_CACHE": "true"}
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        env.update(extra_env or {})
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+        out = subprocess.run([sys.executable, "-c", CACHED_RUN, str(tmp_path / "cache")], env=env,
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        return out.stdout.split()
+
+    first, second = run(), run()
+    assert any((tmp_path / "cache" / "xla").iterdir())
+    assert first[0] == "0" and int(second[0]) >= 1 and first[1] == second[1]  # a hit, the same bits
+    # A cache the environment names is left alone.
+    other = tmp_path / "theirs"
+    assert run({"JAX_COMPILATION_CACHE_DIR": str(other)})[0] == "0" and any(other.iterdir())
+    cfg, args = train.parse(["--no-compile-cache"])
+    assert not args.compile_cache and train.parse([])[1].compile_cache

@@ -47,6 +47,26 @@ def use_deterministic_kernels() -> None:
         os.environ["XLA_FLAGS"] = " ".join(flags + [DETERMINISTIC_FLAG])
 
 
+def add_compile_cache_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-compile-cache", dest="compile_cache", action="store_false",
+                        help="do not keep XLA's compiled programs in <cache_dir>/xla (kept by default: a rerun "
+                             "or resume of the same program then skips its compiles)")
+
+
+def use_compile_cache(cache_dir) -> None:
+    """Keep compiled programs in `<cache_dir>/xla` (JAX's persistent compilation cache), so the
+    next process that builds the same program loads it instead of compiling. A program's cache
+    key is its whole HLO, backend and XLA flags, so a hit runs exactly what a compile would give.
+    Left alone where JAX has started already (its cache is set up at the first compile) or where
+    JAX_COMPILATION_CACHE_DIR names one."""
+    import jax
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized() or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    jax.config.update("jax_compilation_cache_dir", os.path.join(os.fspath(cache_dir), "xla"))
+
+
 def config_help(cfg) -> str:
     """The --help section that lists every config key with its type and default."""
     from sacgmm_jax.experiment import config as config_lib
