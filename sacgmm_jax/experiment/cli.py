@@ -58,11 +58,11 @@ def use_compile_cache(cache_dir) -> None:
     next process that builds the same program loads it instead of compiling. A program's cache
     key is its whole HLO, backend and XLA flags, so a hit runs exactly what a compile would give.
     Left alone where JAX has started already (its cache is set up at the first compile) or where
-    JAX_COMPILATION_CACHE_DIR names one."""
+    JAX_COMPILATION_CACHE_DIR names one; no cache_dir (None) keeps nothing."""
     import jax
     from jax._src import xla_bridge
 
-    if xla_bridge.backends_are_initialized() or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    if cache_dir is None or xla_bridge.backends_are_initialized() or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
         return
     jax.config.update("jax_compilation_cache_dir", os.path.join(os.fspath(cache_dir), "xla"))
 
