@@ -16,6 +16,10 @@ from flax import struct
 from jax.scipy.special import logsumexp
 from jax.scipy.linalg import solve_triangular
 
+# Full float32 contractions: at these sizes TF32 (the GPU default) saves nothing and visibly
+# perturbs the regression (BENCHMARKS.md, "Float32 precision on the GPU").
+HIGHEST = jax.lax.Precision.HIGHEST
+
 
 @struct.dataclass
 class Gmm:
@@ -44,7 +48,7 @@ class Gmm:
 
     @property
     def covariances(self) -> jax.Array:
-        return jnp.matmul(self.chol, jnp.swapaxes(self.chol, -1, -2), precision=jax.lax.Precision.HIGHEST)
+        return jnp.matmul(self.chol, jnp.swapaxes(self.chol, -1, -2), precision=HIGHEST)
 
 
 def _check_shapes(priors, means, covariances) -> tuple[int, int]:
@@ -220,4 +224,4 @@ def sample(gmm: Gmm, key: jax.Array, n: int) -> jax.Array:
     key_comp, key_noise = jax.random.split(key)
     comp = jax.random.categorical(key_comp, gmm.log_priors, shape=(n,))
     eps = jax.random.normal(key_noise, (n, gmm.dim), dtype=gmm.means.dtype)
-    return gmm.means[comp] + jnp.einsum("nij,nj->ni", gmm.chol[comp], eps, precision=jax.lax.Precision.HIGHEST)
+    return gmm.means[comp] + jnp.einsum("nij,nj->ni", gmm.chol[comp], eps, precision=HIGHEST)

@@ -17,11 +17,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.scipy.linalg import solve_triangular
 
-from sacgmm_jax.skill.gmm import Gmm, check_indices
-
-# Full float32 contractions: at these sizes TF32 (the GPU default) saves nothing and visibly
-# perturbs the regression (BENCHMARKS.md, "Float32 precision on the GPU").
-HIGHEST = jax.lax.Precision.HIGHEST
+from sacgmm_jax.skill.gmm import HIGHEST, Gmm, check_indices
 
 
 @struct.dataclass
