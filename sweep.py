@@ -6,8 +6,8 @@
     python sweep.py configs/sweeps/table1.yaml --only env=lever --only agent=sacgmm,gmm
     python sweep.py configs/sweeps/table1.yaml --reuse results/table2
 
-Writes per-run metrics under OUT/cells/, and OUT/table.md and OUT/curves.png (default OUT:
-results/<spec name>). Run the same command again to resume an interrupted sweep: finished runs
+Writes per-run metrics under OUT/cells/, OUT/table.md, OUT/curves.png and OUT/timing.json (the
+wall time of each call that ran cells, summed; default OUT: results/<spec name>). Run the same command again to resume an interrupted sweep: finished runs
 are skipped. Axes and cells: sacgmm_jax/experiment/sweep_spec.py; memory splitting: sacgmm_jax/experiment/memory.py.
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ def _parser():
                    help="another sweep's output directory (repeatable): its finished runs with the same "
                         "config are copied in instead of run again (Table I's runs are in Table II's)")
     p.add_argument("--overwrite", action="store_true",
-                   help="delete the sweep's outputs in --out (spec.yaml, cells/, table.md, curves.png) and start again; "
+                   help="delete the sweep's outputs in --out (spec.yaml, cells/, table.md, curves.png, timing.json) and start again; "
                         "without it a sweep resumes, skipping its finished runs")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",

@@ -83,7 +83,9 @@ def main() -> None:
     if not cfg.sensor or cfg.agent != "sacgmm":
         raise ValueError(f"{run_dir} is not a SAC-GMM run with a sensor (agent {cfg.agent}, sensor {cfg.sensor})")
     program = run_lib.prepare(cfg)
-    restored = checkpoint.restore_latest(checkpoint.manager(run_dir / "checkpoints"), program.init(jax.random.key(0)))
+    template = program.init(jax.random.key(0))
+    restored = checkpoint.restore_latest(checkpoint.manager(run_dir / "checkpoints"), template,
+                                         older=trainer.without_kept_policy(template))
     if restored is None:
         raise ValueError(f"{run_dir}/checkpoints holds no checkpoint")
     step, ts = restored

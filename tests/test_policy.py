@@ -197,6 +197,19 @@ def test_loader_restores_the_agent_and_holds_no_env(tiny_run, loaded):
         policy_lib.step(policy, ws, jnp.ones(3), jnp.zeros(3), jnp.zeros((1, 8, 8)))
 
 
+def test_selected_is_the_best_evaluated_policy_of_the_summary(tiny_run):
+    """deploy.load(..., "selected") gives the policy summary.json's "selected" scored: its
+    decision, and the same outcomes on the final episodes."""
+    cfg, sel = tiny_run.cfg, tiny_run.summary["selected"]
+    loaded = deploy.load(tiny_run.dir, "selected")
+    assert loaded.step == sel["decisions"]
+    k_final = jax.random.split(jax.random.key(cfg.seed), 4)[3]
+    again = run_lib._evaluate(loaded.program, loaded.agent, k_final, cfg.final_eval_episodes, batch=cfg.final_batch)
+    logged = [r for r in map(json.loads, (tiny_run.dir / "metrics.jsonl").read_text().splitlines())
+              if r["kind"] == "selected"][0]
+    assert again["outcomes"] == logged["outcomes"] and again["success"] == sel["success"]
+
+
 def test_loader_errors_are_one_line(tiny_run, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     (tmp_path / "empty").mkdir()
@@ -210,7 +223,7 @@ def test_loader_errors_are_one_line(tiny_run, tmp_path, capsys):
              (tmp_path / "empty", "latest", "holds no run: it has no config.yaml"),
              (tmp_path / "fresh", "latest", "holds a run without a checkpoint"),
              (tmp_path / "old", "latest", "does not load as a config of this code"),
-             (tiny_run.dir, 5, r"which must be 'latest' or one of the checkpoints .*\[4, 8\]"),
+             (tiny_run.dir, 5, r"which must be 'latest', 'selected' or one of the checkpoints .*\[4, 8\]"),
              (tiny_run.dir, "newest", "which must be 'latest'")]
     for path, which, message in cases:
         with pytest.raises(ValueError, match=message) as e:

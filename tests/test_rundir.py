@@ -206,6 +206,28 @@ def test_a_damaged_latest_checkpoint_falls_back_to_the_one_before(point_program,
     assert resumed["final"] == json.loads(full)["final"]
 
 
+def test_a_checkpoint_from_before_the_kept_policy_reads_back(point_program, tmp_path):
+    """A TrainState checkpoint written before best_policy / best_success / best_decisions existed
+    (their leaves absent) restores: every stored leaf as saved, the new ones from the template.
+    A checkpoint of another structure still does not."""
+    ts = point_program.init(jax.random.key(0))
+    ts = ts.replace(decisions=ts.decisions + 7)
+    old = ts.replace(best_policy=None, best_success=None, best_decisions=None)
+    checkpoint.save(checkpoint.manager(tmp_path), 2, old)
+    template = point_program.init(jax.random.key(1))
+    older = trainer.without_kept_policy(template)
+    step, back = checkpoint.restore_latest(checkpoint.manager(tmp_path), template, report=pytest.fail, older=older)
+    assert step == 2 and int(back.decisions) == 7 and float(back.best_success) == -1.0
+    for got, want in zip(jax.tree.leaves(back.agent.params), jax.tree.leaves(ts.agent.params)):
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="no checkpoint in"):   # without `older`: another structure
+        checkpoint.restore_latest(checkpoint.manager(tmp_path), template, report=lambda m: None)
+    checkpoint.save(checkpoint.manager(tmp_path / "other"), 2, {"a": np.zeros(3)})
+    with pytest.raises(ValueError, match="no checkpoint in"):
+        checkpoint.restore_latest(checkpoint.manager(tmp_path / "other"), template, report=lambda m: None,
+                                  older=older)
+
+
 def test_no_readable_checkpoint_names_every_file(tmp_path):
     mngr = checkpoint.manager(tmp_path)
     for step in (2, 4):

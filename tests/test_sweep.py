@@ -115,6 +115,19 @@ def test_every_paper_spec_expands():
         assert (len(cells), sum(len(c.runs) for c in cells)) == (n_cells, n_runs), name
 
 
+def test_timing_sums_the_calls_that_finished_cells(swept):
+    """timing.json: the interrupted call's finished cell (the GMM), then the resumed call's, each
+    with its build and run time, and the sweep's wall time summed over the two calls."""
+    t = json.loads((swept["out"] / "timing.json").read_text())
+    names = [c.name for c in swept["cells"]]
+    assert [sorted(c["cells"]) for c in t["calls"]] == [[names[0]], sorted(names[1:])]
+    assert sorted(t["cells"]) == sorted(names)
+    assert t["wall_s"] == pytest.approx(sum(c["wall_s"] for c in t["calls"]))
+    assert all(c["run_s"] > 0 and c["build_s"] > 0 for c in t["cells"].values())
+    assert t["calls"][1]["wall_s"] >= sum(t["calls"][1]["cells"][n]["run_s"] for n in names[1:])
+    assert t["device"] == f"{jax.device_count()} x {jax.devices()[0].device_kind}"
+
+
 @pytest.mark.parametrize("agent", ["sacgmm", "sac"])
 def test_vmapped_sweep_equals_separate_runs(swept, tmp_path, agent):
     out = swept["out"]
@@ -128,6 +141,8 @@ def test_vmapped_sweep_equals_separate_runs(swept, tmp_path, agent):
             assert_same_records(records(out / "cells" / cell.name / r.name), records(tmp_path / r.name))
             swept_summary = json.loads((out / "cells" / cell.name / r.name / "summary.json").read_text())
             assert swept_summary["final"] == alone["final"]
+            assert swept_summary["selected"] == alone["selected"]
+            assert swept_summary["paired_selected"] == alone["paired_selected"]
     # The settings really differ between the runs of the cell.
     losses = {r.name: [x for x in records(out / "cells" / cell.name / r.name) if "critic_loss" in x][-1]["critic_loss"]
               for r in cell.runs[:2]}

@@ -124,6 +124,39 @@ def test_evaluation_episodes_do_not_depend_on_the_batch(skill):
         tiny_cfg("lever", "sacgmm", final_eval_batch=-1)
 
 
+def test_the_best_evaluated_policy_is_kept_and_scored_on_the_final_episodes(skill):
+    """keep_best keeps the policy of the highest periodic evaluation (the later of equal ones),
+    best_agent puts it in place, and the final record is the last policy's own where the two are
+    one: scripted evaluations 0.5, 0.2, 0.5, 0.1 on four different agents keep the third."""
+    from point_env import PointEnv
+
+    cfg = tiny_cfg("point", "sacgmm", sensor=False, episode_steps=8, window=4, noise=0.05)
+    program = trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
+    ts = program.init(jax.random.key(0))
+    assert float(ts.best_success) == -1.0
+    group = run_lib.SingleRun(program, program.chunk, jax.random.key(1))
+    agents = []
+    for i, success in enumerate([0.5, 0.2, 0.5, 0.1]):
+        agent = ts.agent.replace(params=jax.tree.map(lambda x: x + i, ts.agent.params),
+                                 state_stats=jax.tree.map(lambda x: x + i, ts.agent.state_stats))
+        ts = group.keep_best(ts.replace(agent=agent, decisions=ts.decisions + 4), [{"success": success}])
+        agents.append(agent)
+    assert (float(ts.best_success), int(ts.best_decisions)) == (0.5, 12)
+    best = trainer.best_agent(ts)
+    for got, want in zip(jax.tree.leaves((best.params, best.state_stats)),
+                         jax.tree.leaves((agents[2].params, agents[2].state_stats))):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(jax.tree.leaves(best.opt_state)[0], jax.tree.leaves(ts.agent.opt_state)[0])
+    # The final episodes score it: its own evaluation, or the last policy's record where it is the last.
+    k = jax.random.key(2)
+    scored = run_lib._evaluate(program, best, k, 4)
+    picked = run_lib.selected_record(lambda: run_lib._evaluate(program, best, k, 4), {"unused": True}, 16, 12, 0.5)
+    assert {key: picked[key] for key in scored} == scored
+    assert (picked["policy_decisions"], picked["eval_success"]) == (12, 0.5)
+    final = {"success": 1.0}
+    assert run_lib.selected_record(lambda: pytest.fail("evaluated again"), final, 12, 12, 0.5)["success"] == 1.0
+
+
 def _records(path):
     drop = {"chunk_s", "env_steps_per_s"}
     return [{k: v for k, v in json.loads(line).items() if k not in drop}
@@ -141,6 +174,11 @@ def test_same_seed_same_metrics_and_resume_equals_uninterrupted(lever_program, t
     resumed = run_lib.run(cfg, tmp_path / "c", progress=False, program=lever_program, resume=True)
     assert _records(tmp_path / "c") == _records(tmp_path / "a")
     assert resumed["final"] == full["final"] == again["final"]
+    assert resumed["selected"] == full["selected"] == again["selected"]
+    evals = [(r["decisions"], r["success"]) for r in _records(tmp_path / "a") if r["kind"] == "eval"]
+    best = max(s for _, s in evals)
+    assert full["selected"]["eval_success"] == best
+    assert full["selected"]["decisions"] == max(d for d, s in evals if s == best)
 
 
 def test_nan_loss_stops_with_message_and_keeps_checkpoint(lever_program, tmp_path):

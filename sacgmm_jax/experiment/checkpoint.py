@@ -90,16 +90,28 @@ def _quiet_closed_loop() -> None:
     sys.unraisablehook = filtered
 
 
-def restore_step(mngr: ocp.CheckpointManager, step: int, template):
+def restore_step(mngr: ocp.CheckpointManager, step: int, template, older=None):
     """The state of checkpoint `step`, shaped like `template`; raises what orbax raises if it
-    does not read back (a damaged file, another structure)."""
+    does not read back (a damaged file, another structure). `older`: the template of an earlier
+    layout of the same state, whose leaves are the template's first ones (fields appended since,
+    as TrainState's best_*): a checkpoint of that layout reads back too, the appended leaves taken
+    from `template`."""
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), _flat(template))
-    return _unflat(_quiet_restore(mngr, step, abstract), template)
+    try:
+        return _unflat(_quiet_restore(mngr, step, abstract), template)
+    except Exception:
+        if older is None:
+            raise
+        keys = {f"{i:05d}" for i, x in enumerate(jax.tree.leaves(older)) if np.size(x) > 0}   # as _flat names them
+        if not keys < set(abstract) or max(keys) > min(set(abstract) - keys):   # not a prefix: no older layout
+            raise
+        return _unflat(_quiet_restore(mngr, step, {k: v for k, v in abstract.items() if k in keys}), template)
 
 
-def restore_latest(mngr: ocp.CheckpointManager, template, report=None):
-    """(step, state) of the newest checkpoint that reads back, shaped like `template`; None if
-    there is none. A newer one that does not read (a truncated file, or another structure) is
+def restore_latest(mngr: ocp.CheckpointManager, template, report=None, older=None):
+    """(step, state) of the newest checkpoint that reads back, shaped like `template` (or an
+    `older` layout of it: `restore_step`); None if there is none. A newer one that does not read
+    (a truncated file, or another structure) is
     renamed `<step>.damaged` (orbax then ignores it; nothing is deleted), `report(message)`
     (default: print to stderr) is told, and the one before it is tried. Raises ValueError naming
     every checkpoint and its problem when none reads."""
@@ -112,7 +124,7 @@ def restore_latest(mngr: ocp.CheckpointManager, template, report=None):
     _quiet_closed_loop()
     for i, step in enumerate(steps):
         try:
-            return step, restore_step(mngr, step, template)
+            return step, restore_step(mngr, step, template, older)
         except Exception as e:  # orbax raises ValueError, OSError, JSON and tensorstore errors
             why = " ".join(str(e).split())[:200] or type(e).__name__
             problems.append(f"{directory / str(step)}: {why}")

@@ -2,6 +2,7 @@
 
     policy = deploy.load_policy("runs/lever")          # the newest checkpoint
     policy = deploy.load_policy("runs/lever", 2048)    # the checkpoint of decision 2048
+    policy = deploy.load_policy("runs/lever", "selected")  # the best-evaluated policy (summary.json's "selected")
 
 The run's program is rebuilt from its config and the skill it trained on (`skill.npz`, written
 by run.py; a run without one refits it from its demos, deterministically), the
@@ -73,7 +74,7 @@ def template(program: trainer.Program):
 def _restore_step(directory: Path, step: int, tmpl):
     """The checkpoint of decision `step` shaped like `tmpl`, or a one-line ValueError."""
     try:
-        return checkpoint.restore_step(checkpoint.manager(directory), step, tmpl)
+        return checkpoint.restore_step(checkpoint.manager(directory), step, tmpl, trainer.without_kept_policy(tmpl))
     except Exception as e:  # orbax raises ValueError, OSError, JSON and tensorstore errors
         why = " ".join(str(e).split())[:200] or type(e).__name__
         raise ValueError(f"checkpoint {directory / str(step)} does not read back as this run's training state: "
@@ -81,8 +82,10 @@ def _restore_step(directory: Path, step: int, tmpl):
 
 
 def load(run_dir: str | Path, which: str | int = "latest", report=None) -> Loaded:
-    """Load the run in `run_dir` at checkpoint `which` ("latest", or a decision count that has a
-    checkpoint). report(line), if given, is told what the program build reports."""
+    """Load the run in `run_dir` at checkpoint `which`: "latest", a decision count that has a
+    checkpoint, or "selected" (the newest checkpoint's best-evaluated policy, trainer.keep_best;
+    `step` is then the decision it was kept at). report(line), if given, is told what the
+    program build reports."""
     d = Path(run_dir)
     cfg = read_config(d)
     ckpt_dir = d / "checkpoints"
@@ -91,32 +94,41 @@ def load(run_dir: str | Path, which: str | int = "latest", report=None) -> Loade
         if not steps:
             raise ValueError(f"{d} holds a run without a checkpoint (no {ckpt_dir.name}/<step>; a run writes its "
                              f"first at decision {cfg.checkpoint_every}, and the last at its end)")
-        if which != "latest":
+        if which not in ("latest", "selected"):
             try:
                 step = int(which)
             except (TypeError, ValueError):
                 step = None
             if step is None or step not in steps:
-                raise ValueError(f"which must be 'latest' or one of the checkpoints of {d}: {steps}; got {which!r}")
+                raise ValueError(f"which must be 'latest', 'selected' or one of the checkpoints of {d}: {steps}; "
+                                 f"got {which!r}")
     skill_path = d / "skill.npz"   # the skill the run trained on (older runs: refitted from their demos)
     skill = caches.load_skill(skill_path) if skill_path.is_file() else None
     program = run_lib.prepare(cfg, report=report, skill=skill)
     if cfg.agent == "gmm":   # only evaluated: no agent, no checkpoint
         return Loaded(policy_lib.from_program(program, None), cfg, program, None, None, d)
     tmpl = template(program)
-    if which == "latest":
-        restored = checkpoint.restore_latest(checkpoint.manager(ckpt_dir), tmpl, report=report)
+    if which in ("latest", "selected"):
+        restored = checkpoint.restore_latest(checkpoint.manager(ckpt_dir), tmpl, report=report,
+                                             older=trainer.without_kept_policy(tmpl))
         if restored is None:  # the step directories vanished between the two reads
             raise ValueError(f"{d} holds a run without a readable checkpoint in {ckpt_dir}")
         step, ts = restored
     else:
         step, ts = int(which), _restore_step(ckpt_dir, int(which), tmpl)
+    if which == "selected":
+        if float(ts.best_success) < 0:
+            raise ValueError(f"{d}: its newest checkpoint (decision {step}) holds no selected policy (it comes before "
+                             f"the run's first evaluation, every {cfg.eval_every} decisions, or was written before runs "
+                             "kept one); load 'latest'")
+        step, ts = int(ts.best_decisions), ts.replace(agent=trainer.best_agent(ts))
     agent = jax.tree.map(jax.numpy.asarray, ts.agent)
     return Loaded(policy_lib.from_program(program, agent), cfg, program, agent, int(step), d)
 
 
 def load_policy(run_dir: str | Path, which: str | int = "latest") -> policy_lib.Policy:
-    """The deployable Policy of the run in `run_dir` at checkpoint `which` ("latest" or a
-    decision count). ValueError (one line) for a directory without a run or a checkpoint."""
+    """The deployable Policy of the run in `run_dir` at checkpoint `which` ("latest", a decision
+    count, or "selected": `load`). ValueError (one line) for a directory without a run or a
+    checkpoint."""
     return load(run_dir, which).policy
 

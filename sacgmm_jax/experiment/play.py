@@ -7,7 +7,8 @@ policy (`refine.policy.step` driving `env.step`) and of the base GMM (`policy.ba
 the same keys, so each pair shares the object's placement and the target's observation noise,
 and writes RUN_DIR/play.gif (or --out) with the two side by side and each episode's outcome on
 its frames. The keys are by default the run's final evaluation's (episode i on fold_in(k_final,
-i), as `run.py` draws them), so the outcomes can be checked against metrics.jsonl's "final" and
+i), as `run.py` draws them), so the outcomes can be checked against metrics.jsonl's "final" (with
+`--which selected`, "selected") and
 "baseline" records, which are printed beside them; `--seed S` draws others.
 
 Frames come from the env's own ray-cast camera (`envs.camera.rgb_image`, as the lever's and
@@ -146,15 +147,17 @@ def compose(refined: dict, base: dict, i: int, episodes: int, every: int, steps:
     return out
 
 
-def _recorded(run_dir: Path, n: int) -> dict[str, list[int]]:
-    """The first n per-episode outcomes of the run's final and base-GMM evaluations, if logged."""
+def _recorded(run_dir: Path, n: int, kind: str = "final") -> dict[str, list[int]]:
+    """The first n per-episode outcomes of the run's `kind` ("final": the last policy's;
+    "selected": the best-evaluated one's) and base-GMM evaluations, if logged, as
+    {"final", "baseline"}."""
     path = run_dir / "metrics.jsonl"
     out = {}
     if path.is_file():
         for line in path.read_text().splitlines():
             r = json.loads(line)
-            if r.get("kind") in ("final", "baseline") and "outcomes" in r:
-                out[r["kind"]] = r["outcomes"][:n]
+            if r.get("kind") in (kind, "baseline") and "outcomes" in r:
+                out["baseline" if r["kind"] == "baseline" else "final"] = r["outcomes"][:n]
     return out
 
 
@@ -198,8 +201,10 @@ def play(run_dir: str | Path, episodes: int = 3, which: str | int = "latest", ou
             video = render.save_mp4(np.stack(frames), out.with_suffix(".mp4"), fps=fps)
         except (RuntimeError, OSError) as e:   # no ffmpeg, or it failed: the GIF is there
             report(f"no MP4: {' '.join(str(e).split())}")
-    final = loaded.step is None or loaded.step >= cfg.interactions   # the policy the final evaluation ran
-    recorded = _recorded(run_dir, episodes) if seed is None and final else {}
+    # the policy the final evaluation ran: the last one, or the best-evaluated one ("selected")
+    final = which == "selected" or loaded.step is None or loaded.step >= cfg.interactions
+    recorded = _recorded(run_dir, episodes, "selected" if which == "selected" else "final") \
+        if seed is None and final else {}
     return {"gif": gif, "mp4": video, "refined": refined_ok, "base": base_ok, "frames": len(frames),
             "recorded": recorded}
 
@@ -212,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m sacgmm_jax.experiment.play", description=__doc__)
     p.add_argument("run_dir", metavar="RUN_DIR", help="a train.py run's output directory")
     p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--which", default="latest", help="'latest' or the decision count of a checkpoint")
+    p.add_argument("--which", default="latest", help="'latest', 'selected' (the best-evaluated policy) or the decision count of a checkpoint")
     p.add_argument("--out", help="the GIF to write (default RUN_DIR/play.gif); the MP4 goes beside it")
     p.add_argument("--size", type=int, default=96, help="frame height and width (pixels) before --scale")
     p.add_argument("--every", type=int, default=2, help="a frame every this many control steps")

@@ -8,7 +8,8 @@ same cadence: chunk -> records -> evaluation -> NaN check.
   skill.npz        the fitted skill it refines (caches.save_skill; deploy.py loads it)
   metrics.jsonl    one record per chunk (kind "train") and per evaluation (kind "eval")
   success.png      evaluation success rate against interactions
-  summary.json     final success rate with its 95% interval, and the base GMM's
+  summary.json     final success rate with its 95% interval, the base GMM's on the same episodes,
+                   and the best-evaluated policy's ("selected", the original code's model selection)
   checkpoints/     orbax checkpoints of the whole TrainState (for --resume)
 
 With several devices the env batch (the envs' states and observations) is split over them
@@ -139,11 +140,28 @@ def eval_record(succ: np.ndarray, ret: np.ndarray) -> dict:
 SUMMARY_KEYS = ("success", "successes", "trials", "ci95", "return")
 
 
-def final_summary(final: dict, base: dict) -> dict:
+def final_summary(final: dict, base: dict, selected: dict | None = None) -> dict:
     """The summary's "final", "base_gmm" and "paired" entries from two evaluation records of the
-    same episodes (the base GMM's, run before training, and the agent's, after)."""
-    return {"final": {k: final[k] for k in SUMMARY_KEYS}, "base_gmm": {k: base[k] for k in SUMMARY_KEYS},
-            "paired": paired_difference(final["outcomes"], base["outcomes"])}
+    same episodes (the base GMM's, run before training, and the agent's last policy's, after);
+    with `selected` (`selected_record`, the best-evaluated policy on the same episodes) also
+    "selected" and "paired_selected"."""
+    out = {"final": {k: final[k] for k in SUMMARY_KEYS}, "base_gmm": {k: base[k] for k in SUMMARY_KEYS},
+           "paired": paired_difference(final["outcomes"], base["outcomes"])}
+    if selected is not None:
+        out["selected"] = {"decisions": selected["policy_decisions"], "eval_success": selected["eval_success"],
+                           **{k: selected[k] for k in SUMMARY_KEYS}}
+        out["paired_selected"] = paired_difference(selected["outcomes"], base["outcomes"])
+    return out
+
+
+def selected_record(evaluate_best: Callable[[], dict], final: dict, decisions: int, best_decisions: int,
+                    best_success: float) -> dict:
+    """The final episodes' record of the policy with the best periodic evaluation (the original
+    code's model selection; trainer.keep_best): `final`'s own where that policy is the last one,
+    else evaluate_best()'s. policy_decisions: the decision it was kept at; eval_success: its
+    periodic evaluation's success."""
+    record = final if best_decisions == decisions else evaluate_best()
+    return {**record, "policy_decisions": int(best_decisions), "eval_success": float(best_success)}
 
 
 def _plot(records: list[dict], path: Path, title: str) -> None:
@@ -225,6 +243,11 @@ class SingleRun:
     def evaluate(self, ts, key, episodes: int, base: bool = False, batch: int | None = None) -> list[dict]:
         return [_evaluate(self.program, ts.agent, key, episodes, base=base, batch=batch)]
 
+    def keep_best(self, ts, records: list[dict]):
+        kept = self.program.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent, ts.decisions,
+                                      np.float32(records[0]["success"]))
+        return ts.replace(best_policy=kept[0], best_success=kept[1], best_decisions=kept[2])
+
 
 COUNTS = ("decisions", "env_steps", "episodes", "successes")
 
@@ -235,9 +258,10 @@ def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[
     """The host loop of one run or of a sweep's vmapped group: chunk -> records -> evaluation ->
     NaN check, until `cfg.interactions` decisions.
 
-    group: `SingleRun`, or a sweep's group (sweep._Batched): n runs; chunk(ts, learn) -> (ts,
+    group: `SingleRun`, or a sweep's group (sweep._Group): n runs; chunk(ts, learn) -> (ts,
     host metrics (n,) each); counts(ts) -> host COUNTS (n,) each; eval_key(decisions);
-    evaluate(ts, key, episodes) -> n records. log(i, record) gets run i's records until it
+    evaluate(ts, key, episodes) -> n records; keep_best(ts, records) -> ts with each run's best
+    evaluated policy kept (trainer.keep_best). log(i, record) gets run i's records until it
     diverges; on_diverged(i, message) is told when it does (a single run raises there, before
     its state moves on). after_chunk(ts, before, now) -> True stops the loop early.
     Returns (ts, why each run diverged or None, stopped early).
@@ -271,6 +295,7 @@ def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[
                         **{k: float(v[i]) for k, v in metrics.items()}})
         if decisions // cfg.eval_every > before // cfg.eval_every or decisions >= cfg.interactions:
             ev = group.evaluate(ts, group.eval_key(decisions), cfg.eval_episodes)
+            ts = group.keep_best(ts, ev)
             for i in range(group.n):
                 if diverged[i] is None:
                     log(i, {"kind": "eval", "decisions": decisions, "env_steps": int(counts["env_steps"][i]), **ev[i]})
@@ -365,7 +390,8 @@ def _run(cfg: trainer.TrainConfig, out: Path, resume: bool, progress: bool, prog
     mngr = checkpoint.manager(out / "checkpoints")
     ts = program.init(k_init)
     records: list[dict] = []
-    restored = checkpoint.restore_latest(mngr, ts, report=_say) if resume else None
+    restored = checkpoint.restore_latest(mngr, ts, report=_say, older=trainer.without_kept_policy(ts)) \
+        if resume else None
     if restored is not None:
         step, ts = restored
         _say(f"resumed from decision {step} of {cfg.interactions} (checkpoint {out / 'checkpoints' / str(step)})")
@@ -429,14 +455,21 @@ def _run(cfg: trainer.TrainConfig, out: Path, resume: bool, progress: bool, prog
 
     final = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes,
                       base=not program.spec.learns, batch=cfg.final_batch)
+    selected = None
+    if program.spec.learns:
+        selected = selected_record(
+            lambda: _evaluate(program, trainer.best_agent(ts), k_final, cfg.final_eval_episodes, batch=cfg.final_batch),
+            final, int(ts.decisions), int(ts.best_decisions), float(ts.best_success))
     base = next(r for r in records if r["kind"] == "baseline")
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
-        "interactions": int(ts.decisions), "env_steps": int(ts.env_steps), **final_summary(final, base),
+        "interactions": int(ts.decisions), "env_steps": int(ts.env_steps), **final_summary(final, base, selected),
         "wall_s": time.perf_counter() - t_start, "device": str(jax.devices()[0]), "env_devices": n_devices,
         "xla_flags": os.environ.get("XLA_FLAGS", ""), "processes": jax.process_count(),
     }
     log(0, {"kind": "final", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **final})
+    if selected is not None:
+        log(0, {"kind": "selected", "decisions": int(ts.decisions), "env_steps": int(ts.env_steps), **selected})
     if main:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         _plot(records, out / "success.png", f"{cfg.agent} on {cfg.env} (noise {cfg.noise} m)")
@@ -456,6 +489,11 @@ def format_summary(summary: dict) -> str:
     lines.append(f"paired over the same {p['episodes']} episodes: {summary['agent']} - base GMM = "
                  f"{100 * p['diff']:+.0f} points [{100 * p['ci95'][0]:+.0f}, {100 * p['ci95'][1]:+.0f}] "
                  f"({p['agent_only']} solved by {summary['agent']} only, {p['base_only']} by the GMM only)")
+    sel, ps = summary.get("selected"), summary.get("paired_selected")
+    if sel is not None and ps is not None:
+        lines.append(f"the best-evaluated policy (decision {sel['decisions']}, {sel['eval_success']:.0%} in its "
+                     f"evaluation) on the same episodes: {sel['success']:.0%} [{sel['ci95'][0]:.0%}, "
+                     f"{sel['ci95'][1]:.0%}], {100 * ps['diff']:+.0f} points against the base GMM")
     lines.append(f"{summary['env']}, noise {summary['noise']} m, sensor {'on' if summary['sensor'] else 'off'}; "
                  f"{summary['interactions']} interactions, {summary['env_steps']} env steps, "
                  f"{summary['wall_s']:.0f} s on {summary['device']}")

@@ -11,6 +11,7 @@ Under out_dir:
   cells/<cell>/<run>/                config.yaml, metrics.jsonl, summary.json, as train.py writes
   cells/<cell>/summary.json          the cell's runs and their final success rates
   table.md, curves.png               tables.py
+  timing.json                        each call's wall time and its cells' build and run times, summed
 A run is done once its summary.json exists; running the spec again into the same out_dir skips
 done runs, so an interrupted sweep resumes where it stopped (the interrupted group restarts).
 """
@@ -39,7 +40,7 @@ from sacgmm_jax.refine import settings as settings_lib, trainer
 
 
 # What a sweep writes into its output directory (rundir.claim protects them).
-OUTPUTS = ("spec.yaml", "cells", "table.md", "curves.png")
+OUTPUTS = ("spec.yaml", "cells", "table.md", "curves.png", "timing.json")
 
 
 def _run_dir(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> Path:
@@ -178,6 +179,7 @@ class _Batched:
         # learn is one flag for all runs (unbatched), so the chunk's cond stays a branch.
         self.chunk = _Ahead(jax.jit(jax.vmap(program.chunk, in_axes=(0, None)), donate_argnums=0, **out))
         self.fold = _Ahead(jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out))
+        self.keep_best = _Ahead(jax.jit(jax.vmap(program.keep_best), **out))
         cfg = program.cfg
         self._evaluate = {b: evaluate(b) for b in {cfg.eval_episodes, cfg.final_batch}}
 
@@ -199,6 +201,8 @@ class _Batched:
             if _signature(out_ts) != _signature(ts):  # a chunk's output is the next chunk's input
                 self.chunk.compile(out_ts, True)
             self.fold.compile(keys["eval"], 0)
+            self.keep_best.compile(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent, ts.decisions,
+                                   ts.best_success)
         for evaluate in self._evaluate.values():
             evaluate.compile(ts.agent, keys["eval"], 0, True, ts.settings)
 
@@ -236,6 +240,12 @@ class _Group:
     def evaluate(self, ts, key, episodes: int, base: bool = False, batch: int | None = None) -> list[dict]:
         return self.batched.evaluate(ts.agent, key, episodes, ts.settings, base=base, batch=batch)
 
+    def keep_best(self, ts, records: list[dict]):
+        success = self.batched.put(np.array([r["success"] for r in records], np.float32))  # padded runs too
+        kept = self.batched.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent, ts.decisions,
+                                      success)
+        return ts.replace(best_policy=kept[0], best_success=kept[1], best_decisions=kept[2])
+
 
 def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.Run], size: int, out: Path,
                tick: Callable[[int], None], stop: Callable[[], bool]) -> bool:
@@ -267,12 +277,22 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
     decisions = int(distributed.fetch(ts.decisions)[0])
     final = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=not program.spec.learns,
                            batch=cfg.final_batch)
+    selected = [None] * len(runs)
+    if program.spec.learns:
+        best_decisions, best_success = distributed.fetch((ts.best_decisions, ts.best_success))
+        best = None   # every run's best-evaluated policy in one evaluation, where one is not its last
+        if any(int(b) != decisions for b in best_decisions[:len(runs)]):
+            best = group.evaluate(ts.replace(agent=trainer.best_agent(ts)), keys["final"], cfg.final_eval_episodes,
+                                  batch=cfg.final_batch)
+        selected = [run_lib.selected_record(lambda i=i: best[i], final[i], decisions, int(best_decisions[i]),
+                                            float(best_success[i])) for i in range(len(runs))]
     env_steps = distributed.fetch(ts.env_steps)
     wall_s = time.perf_counter() - t_start
     if distributed.is_main():
         for i, r in enumerate(runs):
             _write_run(_run_dir(out, cell, r), r, records[i], final[i], base[i], decisions,
-                       int(env_steps[i]), wall_s, batched.build_s, diverged[i], runs[0].name, len(runs))
+                       int(env_steps[i]), wall_s, batched.build_s, diverged[i], runs[0].name, len(runs),
+                       selected[i])
     if not program.spec.learns:
         tick(len(runs))
     return True
@@ -280,17 +300,19 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
 
 def _write_run(d: Path, r: sweep_spec.Run, records: list[dict], final: dict, base: dict, decisions: int,
                env_steps: int, wall_s: float, build_s: float, diverged: str | None, group: str,
-               group_runs: int) -> None:
+               group_runs: int, selected: dict | None = None) -> None:
     cfg = r.cfg
     d.mkdir(parents=True, exist_ok=True)
     if diverged is None:
         records = records + [{"kind": "final", "decisions": decisions, "env_steps": env_steps, **final}]
+        if selected is not None:
+            records.append({"kind": "selected", "decisions": decisions, "env_steps": env_steps, **selected})
     (d / "config.yaml").write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
     (d / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in records))
     summary = {
         "env": cfg.env, "agent": cfg.agent, "seed": cfg.seed, "noise": cfg.noise, "sensor": cfg.sensor,
         "interactions": decisions, "env_steps": env_steps,
-        **(run_lib.final_summary(final, base) if diverged is None else
+        **(run_lib.final_summary(final, base, selected) if diverged is None else
            {"final": None, "base_gmm": {k: base[k] for k in run_lib.SUMMARY_KEYS}, "paired": None}),
         "diverged": diverged, "values": r.values, "model": envs.model_digest(cfg.env),
         # wall_s: the group's run; build_s: its cell's env, skill and compiles, done while the
@@ -352,8 +374,32 @@ def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Calla
             lock.release()
 
 
+def _write_timing(out: Path, wall_s: float, cells: dict[str, dict]) -> None:
+    """Add this sweep call's wall time and its cells' build and run times to out/timing.json,
+    which sums the calls that made the sweep (a sweep split over calls or machines):
+    {"device", "wall_s" (sum over calls), "cells": {cell: {"build_s", "run_s"}}, "calls": [...]}.
+    run_s: the cell's group walls (its runs and evaluations); build_s: its env, skill and compiles,
+    done while the cell before it ran except for a call's first cell."""
+    path = out / "timing.json"
+    old = json.loads(path.read_text()) if path.is_file() else {"calls": []}
+    device = f"{jax.device_count()} x {jax.devices()[0].device_kind}"
+    calls = old["calls"] + [{"device": device, "wall_s": wall_s, "cells": cells,
+                             "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}]
+    merged = {}
+    for c in calls:
+        for name, t in c["cells"].items():
+            m = merged.setdefault(name, {"build_s": 0.0, "run_s": 0.0})
+            m["build_s"] += t["build_s"]
+            m["run_s"] += t["run_s"]
+    timing = {**old, "device": ", ".join(sorted({c["device"] for c in calls})),   # other keys (a note) kept
+              "wall_s": sum(c["wall_s"] for c in calls), "cells": merged, "calls": calls}
+    with distributed.atomic_write(path, "w") as f:
+        f.write(json.dumps(timing, indent=2))
+
+
 def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chunks, only, compile_ahead,
                reuse) -> dict:
+    t_call = time.perf_counter()
     cells = sweep_spec.expand(spec)
     selected = sweep_spec.select(spec, cells, only or {})
     chosen = {id(r) for r in selected}   # the same Run objects as in cells; no deep config compares
@@ -402,6 +448,7 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
         return batched, need, size
 
     todo = [(c, r) for c, r in pending if r]
+    timed: dict[str, dict] = {}   # cell -> its build and run time in this call (timing.json)
     # One cell ahead: its program is built and compiled (host work) while the current cell runs.
     with ThreadPoolExecutor(max_workers=1) as ahead:
         next_cell = ahead.submit(build, *todo[0]) if todo else None
@@ -415,6 +462,7 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
                 print(f"sweep {spec.name}: cell {cell.name}: {len(runs)} runs x {memory.fmt(need['total'])} "
                       f"(buffer {memory.fmt(need['buffer'])}) exceed {memory.fmt(per_device)} x {jax.device_count()} "
                       f"device(s) ({source}); running {len(groups)} groups of {size}")
+            t_run = time.perf_counter()
             for group in groups:
                 if not _run_group(batched, cell, group, size, out, tick, stop):
                     stopped = True
@@ -423,9 +471,12 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
                 _write_cell_summary(out, cell)
             if stopped:
                 break
+            timed[cell.name] = {"build_s": batched.build_s, "run_s": time.perf_counter() - t_run}
     if bar is not None:
         bar.close()
     if not stopped and distributed.is_main():
         tables.write(spec, cells, out)
+    if timed and distributed.is_main():   # the cells this call finished, if it stopped early too
+        _write_timing(out, time.perf_counter() - t_call, timed)
     return {"cells": len(cells), "runs": n_runs, "skipped": n_runs - n_pending,
             "wall_s": time.perf_counter() - t0, "stopped": stopped}

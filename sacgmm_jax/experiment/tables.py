@@ -1,7 +1,8 @@
 """A finished sweep as the paper's tables (ours beside the paper's numbers) and learning curves.
 
 Reads the runs' summary.json and metrics.jsonl under out_dir/cells/ and writes out_dir/table.md
-and out_dir/curves.png. Success is the final evaluation's (final_eval_episodes trials per run),
+and out_dir/curves.png. Success is the final evaluation's (final_eval_episodes trials per run) of
+each run's last policy, and in a second table of its best-evaluated policy (`selected_view`),
 as mean +- sample std (ddof 1) over the runs of an entry (the seeds), with the mean paired
 difference to the base GMM on the same episodes (+- its sample std over seeds). Layouts (a spec's `table`):
   table1  models x {peg, lever}                          (paper Table I)
@@ -167,19 +168,35 @@ def _layout(table: str, runs: list[dict], planned: list | None = None):
     return "\n".join(lines), lambda c: c.env, line
 
 
+def selected_view(runs: list[dict]) -> list[dict]:
+    """`runs` with each learning run's best-evaluated policy (summary "selected", scored on the
+    same final episodes) in place of its last policy. The GMM's runs stay as they are (nothing
+    to select); learning runs written before the selection existed are left out."""
+    out = []
+    for r in runs:
+        s = r["summary"]
+        if s.get("selected") is not None and s["final"] is not None:
+            out.append({**r, "summary": {**s, "final": s["selected"], "paired": s["paired_selected"]}})
+        elif s["agent"] == "gmm" or s["final"] is None:
+            out.append(r)
+    return out
+
+
 def _run_list(runs: list[dict]) -> str:
     # build: the cell's env, skill and compiles, done while the cell before it ran ("-": not recorded)
-    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Paired diff [95% CI] | Interactions | Env steps | "
-             "Group wall (s) | Cell build (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| Cell | Run | Success | 95% CI | Base GMM | Paired diff [95% CI] | Best-evaluated policy (decision) | "
+             "Interactions | Env steps | Group wall (s) | Cell build (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in runs:
         s, f = r["summary"], r["summary"]["final"]
         succ = "diverged" if f is None else f"{100 * f['success']:.0f}% ({f['successes']}/{f['trials']})"
         ci = "" if f is None else f"[{100 * f['ci95'][0]:.0f}, {100 * f['ci95'][1]:.0f}]%"
         p = s.get("paired")
         pd = "-" if not p else f"{100 * p['diff']:+.0f} [{100 * p['ci95'][0]:+.0f}, {100 * p['ci95'][1]:+.0f}]"
+        sel = s.get("selected")
+        best = "-" if not sel else f"{100 * sel['success']:.0f}% ({sel['decisions']})"
         lines.append(f"| {r['cell']} | {r['run']} | {succ} | {ci} | {100 * s['base_gmm']['success']:.0f}% | {pd} | "
-                     f"{s['interactions']} | {s['env_steps']} | {s['wall_s']:.0f} | "
+                     f"{best} | {s['interactions']} | {s['env_steps']} | {s['wall_s']:.0f} | "
                      f"{'-' if s.get('build_s') is None else format(s['build_s'], '.0f')} |")
     return "\n".join(lines)
 
@@ -239,13 +256,22 @@ def write(spec, cells, out: Path) -> str:
     table, panel_of, line_of = _layout(spec.table, runs, [r.cfg for c in cells for r in c.runs])
     devices = sorted({f"{r['summary']['devices']} x {r['summary']['device_kind']}" for r in runs})
     walls = {(r["cell"], r["summary"]["group"]): r["summary"]["wall_s"] for r in runs}  # runs of a group share it
+    selected = []
+    if any(r["summary"].get("selected") for r in runs):
+        selected = [
+            "## The best-evaluated policy",
+            "Each learning run's policy of its best periodic evaluation (the latest of equal ones; "
+            "the original code's model selection), scored on the same final episodes as the table above, "
+            "which scores each run's last policy.",
+            _layout(spec.table, selected_view(runs), [r.cfg for c in cells for r in c.runs])[0]]
     md = "\n\n".join([
         f"# Sweep {spec.name}",
-        f"Final success over each run's final evaluation, mean ± sample std over runs (seeds), and the mean ± std of each run's paired difference to the base GMM on the same episodes; "
+        f"Final success of each run's last policy over its final evaluation, mean ± sample std over runs (seeds), and the mean ± std of each run's paired difference to the base GMM on the same episodes; "
         f"[paper X%] is the paper's number for that entry. {len(runs)} runs in {len(cells)} cells, "
         f"{sum(walls.values()):.0f} s of group wall time on {', '.join(devices)}.",
         table,
         *([NOTES[spec.table]] if spec.table in NOTES else []),
+        *selected,
         "![learning curves](curves.png)",
         "## Runs",
         _run_list(runs),

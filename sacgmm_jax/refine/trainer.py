@@ -158,6 +158,13 @@ class TrainState:
     episodes: jax.Array      # () int32 training episodes finished
     successes: jax.Array     # () int32 of which succeeded
     settings: RunSettings | None = None
+    # The policy of the best evaluation so far (`keep_best`): the actor's inputs, i.e. the agent's
+    # params and state statistics; best_success () float32 (-1 before the first evaluation) and
+    # best_decisions () int32, the decision it was evaluated at. Last, so that a checkpoint
+    # written before they existed still reads back (checkpoint.restore_step).
+    best_policy: dict | None = None
+    best_success: jax.Array | None = None
+    best_decisions: jax.Array | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,6 +180,7 @@ class Program:
     chunk: callable       # (ts, learn) -> (ts, metrics); learn False while warming up
     evaluate: callable
     add_demos: callable | None
+    keep_best: callable   # `keep_best`, jitted
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -250,7 +258,36 @@ def init(su: Setup, key, settings: RunSettings | None = None) -> TrainState:
                            None if settings is None else settings.hparams)
     buffer = replay.init(cfg.buffer_rows, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
     zero = jnp.zeros((), jnp.int32)
-    return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings)
+    return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings,
+                      policy_of(agent_state), jnp.full((), -1.0, jnp.float32), zero)
+
+
+def policy_of(agent: sac.SacState) -> dict:
+    """What the deterministic policy reads of an agent (sac.act): its params and state statistics."""
+    return {"params": agent.params, "state_stats": agent.state_stats}
+
+
+def keep_best(best_policy: dict, best_success, best_decisions, agent: sac.SacState, decisions, success):
+    """(best_policy, best_success, best_decisions) after an evaluation of `agent` at `decisions`
+    with success rate `success` (()): the agent's policy if it is at least the best so far (a tie
+    keeps the later, longer-trained policy), else the kept one. Select on the periodic
+    evaluations' episodes only, so that the final episodes score the kept policy unbiased."""
+    better = success >= best_success
+    pick = lambda new, old: jnp.where(better, new, old)
+    return (jax.tree.map(pick, policy_of(agent), best_policy), pick(success.astype(jnp.float32), best_success),
+            pick(decisions, best_decisions))
+
+
+def without_kept_policy(ts: TrainState) -> TrainState:
+    """`ts` as checkpoints written before runs kept their best-evaluated policy hold it (the
+    `older` layout of checkpoint.restore_step): such a run resumes and deploys, its selection
+    starting again at the resume."""
+    return ts.replace(best_policy=None, best_success=None, best_decisions=None)
+
+
+def best_agent(ts: TrainState) -> sac.SacState:
+    """The agent with the best-evaluated policy (`keep_best`) in place of its current one."""
+    return ts.agent.replace(**ts.best_policy)
 
 
 def iteration(su: Setup, ts: TrainState, learn: bool):
@@ -286,20 +323,21 @@ def iteration(su: Setup, ts: TrainState, learn: bool):
                "train_reward": jnp.mean(info["reward"]),
                "episodes_done": jnp.sum(done).astype(jnp.int32),
                "episodes_succeeded": jnp.sum(done & info["success"]).astype(jnp.int32)}
-    ts = TrainState(
+    ts = ts.replace(
         env=env_state, obs=obs, agent=agent_state, buffer=buffer, key=key,
         decisions=ts.decisions + n, env_steps=ts.env_steps + jnp.sum(info["steps"]),
         episodes=ts.episodes + metrics["episodes_done"],
-        successes=ts.successes + metrics["episodes_succeeded"], settings=ts.settings,
+        successes=ts.successes + metrics["episodes_succeeded"],
     )
     return ts, metrics
 
 
 def chunk(su: Setup, ts: TrainState, learn: bool | jax.Array):
     """`chunk_iterations` iterations in one scan; the metrics averaged over them."""
-    ts, metrics = jax.lax.scan(lambda c, _: iteration(su, c, learn), ts, None, length=su.cfg.chunk_iterations,
-                               unroll=su.cfg.chunk_iterations if su.cpu_unroll else 1)
-    return ts, jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
+    best = ts.best_policy   # passed around the scan: the iterations do not touch it
+    ts, metrics = jax.lax.scan(lambda c, _: iteration(su, c, learn), ts.replace(best_policy=None), None,
+                               length=su.cfg.chunk_iterations, unroll=su.cfg.chunk_iterations if su.cpu_unroll else 1)
+    return ts.replace(best_policy=best), jax.tree.map(lambda m: jnp.mean(m.astype(jnp.float32)), metrics)
 
 
 def evaluate(su: Setup, agent_state: sac.SacState, keys: jax.Array, base=False, settings: RunSettings | None = None):
@@ -371,4 +409,5 @@ def build(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Program:
         chunk=jax.jit(functools.partial(chunk, su)),
         evaluate=jax.jit(functools.partial(evaluate, su)),
         add_demos=demos,
+        keep_best=jax.jit(keep_best),
     )
