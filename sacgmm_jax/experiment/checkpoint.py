@@ -99,13 +99,15 @@ def restore_step(mngr: ocp.CheckpointManager, step: int, template, older=None):
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), _flat(template))
     try:
         return _unflat(_quiet_restore(mngr, step, abstract), template)
-    except Exception:
-        if older is None:
+    except Exception as e:
+        keys = set() if older is None else \
+            {f"{i:05d}" for i, x in enumerate(jax.tree.leaves(older)) if np.size(x) > 0}   # as _flat names them
+        if not keys or not keys < set(abstract) or max(keys) > min(set(abstract) - keys):   # no older layout
             raise
-        keys = {f"{i:05d}" for i, x in enumerate(jax.tree.leaves(older)) if np.size(x) > 0}   # as _flat names them
-        if not keys < set(abstract) or max(keys) > min(set(abstract) - keys):   # not a prefix: no older layout
-            raise
-        return _unflat(_quiet_restore(mngr, step, {k: v for k, v in abstract.items() if k in keys}), template)
+        try:
+            return _unflat(_quiet_restore(mngr, step, {k: v for k, v in abstract.items() if k in keys}), template)
+        except Exception:
+            raise e from None   # not the older layout either: the whole state's problem (a damaged file)
 
 
 def restore_latest(mngr: ocp.CheckpointManager, template, report=None, older=None):

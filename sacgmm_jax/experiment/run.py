@@ -244,9 +244,8 @@ class SingleRun:
         return [_evaluate(self.program, ts.agent, key, episodes, base=base, batch=batch)]
 
     def keep_best(self, ts, records: list[dict]):
-        kept = self.program.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent, ts.decisions,
-                                      np.float32(records[0]["success"]))
-        return ts.replace(best_policy=kept[0], best_success=kept[1], best_decisions=kept[2])
+        return ts.replace(**self.program.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent,
+                                                   ts.decisions, np.float32(records[0]["success"])))
 
 
 COUNTS = ("decisions", "env_steps", "episodes", "successes")

@@ -242,9 +242,8 @@ class _Group:
 
     def keep_best(self, ts, records: list[dict]):
         success = self.batched.put(np.array([r["success"] for r in records], np.float32))  # padded runs too
-        kept = self.batched.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent, ts.decisions,
-                                      success)
-        return ts.replace(best_policy=kept[0], best_success=kept[1], best_decisions=kept[2])
+        return ts.replace(**self.batched.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent,
+                                                   ts.decisions, success))
 
 
 def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.Run], size: int, out: Path,

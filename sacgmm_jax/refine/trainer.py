@@ -267,15 +267,17 @@ def policy_of(agent: sac.SacState) -> dict:
     return {"params": agent.params, "state_stats": agent.state_stats}
 
 
-def keep_best(best_policy: dict, best_success, best_decisions, agent: sac.SacState, decisions, success):
-    """(best_policy, best_success, best_decisions) after an evaluation of `agent` at `decisions`
-    with success rate `success` (()): the agent's policy if it is at least the best so far (a tie
-    keeps the later, longer-trained policy), else the kept one. Select on the periodic
-    evaluations' episodes only, so that the final episodes score the kept policy unbiased."""
+def keep_best(best_policy: dict, best_success, best_decisions, agent: sac.SacState, decisions, success) -> dict:
+    """TrainState's best_policy, best_success and best_decisions (as a dict, for ts.replace) after
+    an evaluation of `agent` at `decisions` with success rate `success` (()): the agent's policy
+    if it is at least the best so far (a tie keeps the later, longer-trained policy), else the
+    kept one. Select on the periodic evaluations' episodes only, so that the final episodes score
+    the kept policy unbiased."""
     better = success >= best_success
     pick = lambda new, old: jnp.where(better, new, old)
-    return (jax.tree.map(pick, policy_of(agent), best_policy), pick(success.astype(jnp.float32), best_success),
-            pick(decisions, best_decisions))
+    return {"best_policy": jax.tree.map(pick, policy_of(agent), best_policy),
+            "best_success": pick(success.astype(jnp.float32), best_success),
+            "best_decisions": pick(decisions, best_decisions)}
 
 
 def without_kept_policy(ts: TrainState) -> TrainState:
