@@ -150,17 +150,17 @@ def main() -> None:
         "mjx": [],
     }
     print(json.dumps({k: v for k, v in result.items() if k != "mjx"}, indent=1))
+    path = Path(args.json) if args.json else Path(__file__).parent / "results" / f"env_bench_{args.env}_{backend}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
     for impl in physics:
         impl_env = env if impl == "jax" else envs.make(args.env, physics=impl, warp_worlds=max(batches))
         for b in batches:
             row = bench_mjx(impl_env, b)
             result["mjx"].append(row)
             print(json.dumps(row))
-    result["load_avg_1min_end"] = round(os.getloadavg()[0], 2)
-
-    path = Path(args.json) if args.json else Path(__file__).parent / "results" / f"env_bench_{args.env}_{backend}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1) + "\n")
+            result["load_avg_1min_end"] = round(os.getloadavg()[0], 2)
+            # after every row, so a run cut by a time limit keeps the rows it finished
+            path.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {path}")
 
 

@@ -128,6 +128,29 @@ def test_timing_sums_the_calls_that_finished_cells(swept):
     assert t["device"] == f"{jax.device_count()} x {jax.devices()[0].device_kind}"
 
 
+def test_timing_drops_the_times_of_rerun_runs(tmp_path):
+    """A later call that runs a run an earlier call timed (deleted since, so run again) replaces
+    that cell's earlier times; runs of one cell split over calls add up; an entry that names no
+    runs (an older timing.json) counts as covering the whole cell."""
+    write = sweep._write_timing
+    write(tmp_path, 10.0, {"a": {"build_s": 1.0, "run_s": 2.0, "runs": ["s0", "s1"]}})
+    write(tmp_path, 20.0, {"b": {"build_s": 3.0, "run_s": 4.0, "runs": ["s0"]}})
+    write(tmp_path, 30.0, {"b": {"build_s": 5.0, "run_s": 6.0, "runs": ["s1"]}})
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert t["cells"] == {"a": {"build_s": 1.0, "run_s": 2.0}, "b": {"build_s": 8.0, "run_s": 10.0}}
+    assert t["wall_s"] == 60.0
+    write(tmp_path, 40.0, {"a": {"build_s": 7.0, "run_s": 8.0, "runs": ["s1"]}})
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert t["cells"]["a"] == {"build_s": 7.0, "run_s": 8.0} and t["wall_s"] == 90.0
+    assert t["calls"][0]["cells"]["a"]["superseded"] is True and len(t["calls"]) == 4
+    legacy = {"calls": [{"device": "x", "wall_s": 5.0, "cells": {"c": {"build_s": 1.0, "run_s": 1.0}}}], "note": "n"}
+    (tmp_path / "timing.json").write_text(json.dumps(legacy))
+    write(tmp_path, 6.0, {"c": {"build_s": 2.0, "run_s": 3.0, "runs": ["s0"]}})
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert t["cells"] == {"c": {"build_s": 2.0, "run_s": 3.0}} and t["wall_s"] == 6.0 and t["note"] == "n"
+    assert t["device"] == f"{jax.device_count()} x {jax.devices()[0].device_kind}"
+
+
 @pytest.mark.parametrize("agent", ["sacgmm", "sac"])
 def test_vmapped_sweep_equals_separate_runs(swept, tmp_path, agent):
     out = swept["out"]

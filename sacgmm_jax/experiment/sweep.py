@@ -378,20 +378,30 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict]) -> None:
     which sums the calls that made the sweep (a sweep split over calls or machines):
     {"device", "wall_s" (sum over calls), "cells": {cell: {"build_s", "run_s"}}, "calls": [...]}.
     run_s: the cell's group walls (its runs and evaluations); build_s: its env, skill and compiles,
-    done while the cell before it ran except for a call's first cell."""
+    done while the cell before it ran except for a call's first cell. cells[c]["runs"]: the runs
+    it ran. A call only runs runs that are not finished on disk, so an earlier call's entry for a
+    cell that shares a run with this call's (or names no runs) timed runs since deleted: it is
+    marked "superseded" and left out of the sums, and so is the wall of a call left with none."""
     path = out / "timing.json"
     old = json.loads(path.read_text()) if path.is_file() else {"calls": []}
     device = f"{jax.device_count()} x {jax.devices()[0].device_kind}"
+    for c in old["calls"]:
+        for name, t in c["cells"].items():
+            if name in cells and ("runs" not in t or set(t["runs"]) & set(cells[name].get("runs", ()))):
+                t["superseded"] = True
     calls = old["calls"] + [{"device": device, "wall_s": wall_s, "cells": cells,
                              "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}]
-    merged = {}
+    merged, live = {}, []
     for c in calls:
-        for name, t in c["cells"].items():
+        kept = {n: t for n, t in c["cells"].items() if not t.get("superseded")}
+        if kept:
+            live.append(c)
+        for name, t in kept.items():
             m = merged.setdefault(name, {"build_s": 0.0, "run_s": 0.0})
             m["build_s"] += t["build_s"]
             m["run_s"] += t["run_s"]
-    timing = {**old, "device": ", ".join(sorted({c["device"] for c in calls})),   # other keys (a note) kept
-              "wall_s": sum(c["wall_s"] for c in calls), "cells": merged, "calls": calls}
+    timing = {**old, "device": ", ".join(sorted({c["device"] for c in live})),   # other keys (a note) kept
+              "wall_s": sum(c["wall_s"] for c in live), "cells": merged, "calls": calls}
     with distributed.atomic_write(path, "w") as f:
         f.write(json.dumps(timing, indent=2))
 
@@ -470,7 +480,8 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
                 _write_cell_summary(out, cell)
             if stopped:
                 break
-            timed[cell.name] = {"build_s": batched.build_s, "run_s": time.perf_counter() - t_run}
+            timed[cell.name] = {"build_s": batched.build_s, "run_s": time.perf_counter() - t_run,
+                                "runs": sorted(r.name for r in runs)}
     if bar is not None:
         bar.close()
     if not stopped and distributed.is_main():
