@@ -4,10 +4,11 @@
 #
 #   bash bench/gpu_sweep.sh configs/sweeps/sacgmm_vs_gmm.yaml --only env=peg
 #
-# Resumes from results/<name>/ of the working tree, or from SWEEP_FROM (a directory; "none" starts
-# afresh, e.g. where results/<name>/ holds runs of an older scene that sweep.py refuses; done runs
-# are skipped), writes to a scratch
-# directory, and packs it as $OUT/sweep_<name>.tgz (unpack into results/<name>/ here). The sweep
+# Resumes from results/<name>/ of the working tree, or from SWEEP_FROM (a directory; "none" copies
+# nothing in: a fresh machine starts afresh, e.g. where results/<name>/ holds runs of an older
+# scene that sweep.py refuses, and a warm one goes on from its scratch directory's previous call;
+# done runs are skipped), writes to the scratch directory /tmp/sweep_<name>, and packs it as
+# $OUT/sweep_<name>.tgz (unpack into results/<name>/ here). To rerun a cell, delete it there first. The sweep
 # gets SWEEP_TIMEOUT seconds (default 560, inside a 10-minute call); a cell cut by the timeout
 # leaves nothing, the cells before it are in the tarball.
 set -u
