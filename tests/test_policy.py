@@ -126,11 +126,14 @@ def _episodes(rec: Recorder, window: int):
     return out
 
 
-def test_policy_commands_the_velocities_of_the_trainers_evaluation(tiny_run, loaded):
+def test_policy_commands_the_velocities_of_the_trainers_evaluation(tiny_run, loaded, request):
     cfg, policy = tiny_run.cfg, loaded.policy
     # On a GPU the networks' matmuls run in TF32 and the batched evaluation sums them in another
-    # order than one policy step (H100, 2026-12-23: 2.5e-5 m/s apart); on the CPU 1e-5 holds.
-    atol = 1e-5 if jax.default_backend() == "cpu" else 5e-5
+    # order than one policy step (H100, 2026-12-23: 2.5e-5 m/s apart); on the CPU 1e-5 holds, but
+    # for the Warp physics, whose evaluation program XLA compiles around Warp's kernels (CPU,
+    # 2026-12-24: 1.2e-5 m/s apart).
+    warp = request.config.getoption("--physics") == "warp"   # tests/conftest.py
+    atol = 1e-5 if jax.default_backend() == "cpu" and not warp else 5e-5
     keys = run_lib.episode_keys(jax.random.key(11), 0, cfg.eval_episodes)   # the compiled batch size
     step, base_step = jax.jit(policy_lib.step), jax.jit(policy_lib.base_step)
 
