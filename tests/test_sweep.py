@@ -297,6 +297,15 @@ def test_only_runs_the_selected_runs(point, tmp_path):
     again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
                                 only={"agent": ["gmm"], "seed": [1]})
     assert again["skipped"] == 2 and len(calls) == 1
+    # A buffer_capacity above what the run stores (8 decisions here) computes the same run; below it not.
+    assert "\nbuffer_capacity: 256\n" in text
+    cfg_file.write_text(text.replace("\nbuffer_capacity: 256\n", "\nbuffer_capacity: 100000\n"))
+    again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+                                only={"agent": ["gmm"], "seed": [1]})
+    assert again["skipped"] == 2 and len(calls) == 1
+    cfg_file.write_text(text.replace("\nbuffer_capacity: 256\n", "\nbuffer_capacity: 4\n"))
+    with pytest.raises(ValueError, match=r"different config \(buffer_capacity: 4 -> 256\)"):
+        sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"], "seed": [1]})
     cfg_file.write_text(text + "retired_key: 1\n")
     with pytest.raises(ValueError, match=r"config no longer loads: unknown config key\(s\) \['retired_key'\]"):
         sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"]})

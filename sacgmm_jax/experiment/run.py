@@ -308,14 +308,26 @@ def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[
 OUTPUTS = ("config.yaml", "skill.npz", "metrics.jsonl", "summary.json", "success.png", "checkpoints")
 
 
+def what_it_computes(flat: dict) -> dict:
+    """A flattened config with buffer_capacity replaced by the replay rows the run fills
+    (`trainer.replay_rows`; a capacity above what a run stores changes nothing) and the keys that
+    only set the speed (`trainer.SPEED_ONLY_KEYS`) left out: equal for runs that compute the same."""
+    out = {k: v for k, v in flat.items() if k not in trainer.SPEED_ONLY_KEYS}
+    try:
+        out["buffer_capacity"] = trainer.replay_rows(**{k: flat[k] for k in trainer.REPLAY_ROW_KEYS})
+    except (KeyError, TypeError):   # a partial or malformed config: compared key by key as it is
+        pass
+    return out
+
+
 def config_differences(saved: dict, cfg: trainer.TrainConfig) -> list[str]:
-    """'key: saved -> now' for every dotted key where a saved config.yaml differs from `cfg`, but
-    the keys that only set the speed (`trainer.SPEED_ONLY_KEYS`)."""
+    """'key: saved -> now' for every dotted key where a saved config.yaml computes something
+    other than `cfg` (`what_it_computes`)."""
     now = config_lib.flatten_mapping(config_lib.to_dict(cfg))
     before = config_lib.flatten_mapping(saved) if isinstance(saved, dict) else {}
+    a, b = what_it_computes(before), what_it_computes(now)
     return [f"{k}: {before.get(k, '(absent)')!r} -> {now.get(k, '(absent)')!r}"
-            for k in sorted(set(now) | set(before))
-            if before.get(k, "(absent)") != now.get(k, "(absent)") and k not in trainer.SPEED_ONLY_KEYS]
+            for k in sorted(set(a) | set(b)) if a.get(k, "(absent)") != b.get(k, "(absent)")]
 
 
 def _check_resumable(cfg: trainer.TrainConfig, out: Path) -> None:

@@ -77,8 +77,8 @@ def _is_done(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> bool:
 
 
 def _what_it_computes(cfg: dict) -> str:
-    """A config as a key for runs that compute the same thing (the speed-only keys left out)."""
-    return yaml.safe_dump({k: v for k, v in cfg.items() if k not in trainer.SPEED_ONLY_KEYS})
+    """A config as a key for runs that compute the same thing (`run.what_it_computes`)."""
+    return yaml.safe_dump(run_lib.what_it_computes(config_lib.flatten_mapping(cfg)))
 
 
 def _reuse(sources: list[str | Path], pending: list[tuple[sweep_spec.Cell, list[sweep_spec.Run]]], out: Path,

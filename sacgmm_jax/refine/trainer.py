@@ -36,6 +36,19 @@ COLLECT_METRICS = ("train_reward", "episodes_done", "episodes_succeeded")
 # the evaluation's batch), so a finished or resumed run may differ from the config in them.
 SPEED_ONLY_KEYS = ("final_eval_batch",)
 
+REPLAY_ROW_KEYS = ("interactions", "num_envs", "chunk_iterations", "agent", "demo_episodes", "episode_steps",
+                   "buffer_capacity")
+
+
+def replay_rows(interactions: int, num_envs: int, chunk_iterations: int, agent: str, demo_episodes: int,
+                episode_steps: int, buffer_capacity: int) -> int:
+    """The replay slots a run fills (TrainConfig.buffer_rows): two configs whose buffer_capacity
+    differs but not this compute the same run."""
+    per_chunk = num_envs * chunk_iterations
+    stored = math.ceil(interactions / per_chunk) * per_chunk
+    demo_rows = demo_episodes * episode_steps if agent == "sac" else 0
+    return min(buffer_capacity, stored + demo_rows)
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
@@ -132,9 +145,7 @@ class TrainConfig:
         """Replay slots allocated: buffer_capacity, or fewer where the run never stores that many
         (its chunks' decisions plus sac's demo steps); sampling depends on the filled size only,
         so the cut changes nothing but memory."""
-        stored = math.ceil(self.interactions / self.decisions_per_chunk) * self.decisions_per_chunk
-        demo_rows = self.demo_episodes * self.episode_steps if self.agent == "sac" else 0
-        return min(self.buffer_capacity, stored + demo_rows)
+        return replay_rows(**{k: getattr(self, k) for k in REPLAY_ROW_KEYS})
 
     def env_overrides(self) -> dict:
         return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
