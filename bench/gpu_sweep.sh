@@ -13,7 +13,8 @@
 # leaves nothing, the cells before it are in the tarball.
 set -u
 spec=$1; shift
-name=$(python -c "import sys, pathlib, yaml; d = yaml.safe_load(open(sys.argv[1])); print(d.get('name', pathlib.Path(sys.argv[1]).stem))" "$spec")
+# SWEEP_NAME: another name for the outputs (e.g. table2_warp for `--set physics=warp`).
+name=${SWEEP_NAME:-$(python -c "import sys, pathlib, yaml; d = yaml.safe_load(open(sys.argv[1])); print(d.get('name', pathlib.Path(sys.argv[1]).stem))" "$spec")}
 work=/tmp/sweep_$name
 mkdir -p "$work" "${OUT:-/tmp}"
 from=${SWEEP_FROM:-results/$name}
