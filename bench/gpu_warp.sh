@@ -6,7 +6,7 @@
 #   ENVS="lever door" BATCH=1024,4096 TESTS=0 bash bench/gpu_warp.sh
 #
 # Writes ${OUT:-bench/results}/warp/: device.txt, env_bench_<env>.json (jax and warp rows of one
-# process, written after each row, with C MuJoCo's rollout on every host core), pytest.txt.
+# process, written after each row, with C MuJoCo's rollout on every host core), pytest_warp.xml.
 # Each step gets STEP_TIMEOUT seconds (default 240) and none starts after CALL_BUDGET (540).
 set -u
 out=${OUT:-bench/results}/warp; mkdir -p "$out"

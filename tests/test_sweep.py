@@ -284,25 +284,24 @@ def test_only_runs_the_selected_runs(point, tmp_path):
     done = sorted(p.parent.name for p in (tmp_path / "cells").rglob("*/summary.json") if p.parent.parent.name != "cells")
     assert done == sorted(r.name for r in sweep_spec.expand(spec)[0].runs if r.values["seed"] == 1)
     assert "(n=2)" in (tmp_path / "table.md").read_text()
-    # A key added to the config after a run finished takes its default there: the run stays done.
     cfg_file = next((tmp_path / "cells").rglob("*/config.yaml"))
     text = cfg_file.read_text()
+
+    def still_done(saved: str) -> None:
+        """With `saved` as the finished run's config.yaml the sweep skips the run."""
+        cfg_file.write_text(saved)
+        again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+                                only={"agent": ["gmm"], "seed": [1]})
+        assert again["skipped"] == 2 and len(calls) == 1
+
+    # A key added to the config after a run finished takes its default there: the run stays done.
     assert "\nfinal_eval_batch: 0\n" in text
-    cfg_file.write_text(text.replace("\nfinal_eval_batch: 0\n", "\n"))
-    again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
-                                only={"agent": ["gmm"], "seed": [1]})
-    assert again["skipped"] == 2 and len(calls) == 1
+    still_done(text.replace("\nfinal_eval_batch: 0\n", "\n"))
     # A key that sets only the speed (trainer.SPEED_ONLY_KEYS) may differ: the run stays done.
-    cfg_file.write_text(text.replace("\nfinal_eval_batch: 0\n", "\nfinal_eval_batch: 7\n"))
-    again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
-                                only={"agent": ["gmm"], "seed": [1]})
-    assert again["skipped"] == 2 and len(calls) == 1
+    still_done(text.replace("\nfinal_eval_batch: 0\n", "\nfinal_eval_batch: 7\n"))
     # A buffer_capacity above what the run stores (8 decisions here) computes the same run; below it not.
     assert "\nbuffer_capacity: 256\n" in text
-    cfg_file.write_text(text.replace("\nbuffer_capacity: 256\n", "\nbuffer_capacity: 100000\n"))
-    again = sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
-                                only={"agent": ["gmm"], "seed": [1]})
-    assert again["skipped"] == 2 and len(calls) == 1
+    still_done(text.replace("\nbuffer_capacity: 256\n", "\nbuffer_capacity: 100000\n"))
     cfg_file.write_text(text.replace("\nbuffer_capacity: 256\n", "\nbuffer_capacity: 4\n"))
     with pytest.raises(ValueError, match=r"different config \(buffer_capacity: 4 -> 256\)"):
         sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, only={"agent": ["gmm"], "seed": [1]})
