@@ -4,6 +4,10 @@ interactions: 4096
 warmup: 256
 updates_per_iteration: 16
 eval_every: 512
+# The last 8192 decisions, not the whole run (the paper's code kept 3e5): a buffer that keeps
+# the early transitions lets the critic drift off the current policy and unlearn a skill it had
+# (BENCHMARKS.md, "The last policy and the best-evaluated one").
+buffer_capacity: 8192
 checkpoint_every: 2048
 delta:
   adapt_priors: true

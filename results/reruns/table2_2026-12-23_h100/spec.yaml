@@ -5,6 +5,7 @@ base:
   final_eval_episodes: 100
   final_eval_batch: 100
   eval_every: 2048
+  buffer_capacity: 100000
 axes:
   agent:
   - gmm

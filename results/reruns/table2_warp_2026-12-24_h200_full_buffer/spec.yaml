@@ -6,6 +6,7 @@ base:
   final_eval_batch: 100
   eval_every: 2048
   physics: warp
+  buffer_capacity: 100000
 axes:
   agent:
   - gmm
