@@ -18,7 +18,9 @@ name=${SWEEP_NAME:-$(python -c "import sys, pathlib, yaml; d = yaml.safe_load(op
 work=/tmp/sweep_$name
 mkdir -p "$work" "${OUT:-/tmp}"
 from=${SWEEP_FROM:-results/$name}
-[ "$from" != none ] && [ -d "$from" ] && cp -r "$from/." "$work/"
+# -n: a warm machine's scratch directory is newer than the working tree's copy (its timing.json
+# holds the calls made since), so only what it lacks is copied in.
+[ "$from" != none ] && [ -d "$from" ] && cp -rn "$from/." "$work/"
 start=$SECONDS
 timeout "${SWEEP_TIMEOUT:-560}" python sweep.py "$spec" --out "$work" "$@" 2> "${OUT:-/tmp}/sweep_${name}_stderr.log"
 echo "sweep rc=$? after $((SECONDS - start)) s"
