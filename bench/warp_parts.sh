@@ -1,14 +1,30 @@
 #!/usr/bin/env bash
-# warp-lang for a device call that carries at most 64 MiB: the wheel (~150 MB) repacked as one
-# tar.xz of its installed tree (~101 MB for 1.20.1) and split into two parts, .wp1/ and .wp2/
-# (ignored by git), that two calls to the same warm machine carry one after the other.
+# warp-lang for a device call that carries at most 64 MiB with the working tree (~16 MiB): the
+# wheel (~150 MB) repacked as one tar.xz of its installed tree (~101 MB for 1.20.1) and split into
+# three parts, .wp1/ .wp2/ .wp3/ (ignored by git), that calls to the same warm machine carry one
+# after the other (each call's own work beside it).
 #
-#   bash bench/warp_parts.sh pack [VERSION]     # here, with network: writes .wp1/ and .wp2/
-#   bash bench/warp_parts.sh stash              # device call 1 (carry .wp1): keeps part 1 in /tmp
-#   bash bench/warp_parts.sh unpack [SITE]      # device call 2 (carry .wp2): installs into SITE
+#   bash bench/warp_parts.sh pack [VERSION]     # here, with network: writes .wp1/ .wp2/ .wp3/
+#   bash bench/warp_parts.sh split              # here: re-split an older .wp1/ + .wp2/ pack in three
+#   bash bench/warp_parts.sh stash              # device calls 1, 2 (carry .wp1, then .wp2): keep the part in /tmp
+#   bash bench/warp_parts.sh unpack [SITE]      # device call 3 (carry .wp3): installs into SITE
 #                                               # (default /tmp/site, on PYTHONPATH after it)
 # MJX ships its own mujoco_warp, so warp-lang is all that physics="warp" adds.
 set -euo pipefail
+PARTS=3
+split_in_parts() {   # $1: the tar.xz; writes .wp1/part_aa .. .wp$PARTS/part_a?
+  local size tmp
+  tmp=$(mktemp -d)
+  size=$(stat -c %s "$1")
+  split -b $(( size / PARTS + 1 )) "$1" "$tmp/part_"
+  rm -rf .wp[0-9] && local i=1
+  for f in "$tmp"/part_*; do
+    mkdir -p ".wp$i" && mv "$f" ".wp$i/" && i=$((i + 1))
+  done
+  for i in $(seq 1 $PARTS); do grep -qx "/.wp$i/" .git/info/exclude 2>/dev/null || echo "/.wp$i/" >> .git/info/exclude; done
+  rm -rf "$tmp"
+  du -sh .wp[0-9]
+}
 case "${1:-}" in
   pack)
     version=${2:-1.20.1}
@@ -18,24 +34,28 @@ case "${1:-}" in
     mkdir -p "$tmp/tree" && (cd "$tmp/tree" && python3 -m zipfile -e "$tmp"/warp_lang-*.whl .)
     rm -rf "$tmp/tree/warp/examples" "$tmp/tree/warp/tests"
     tar cf - -C "$tmp/tree" . | xz -T0 -7 > "$tmp/warp.tar.xz"
-    rm -rf .wp1 .wp2 && mkdir -p .wp1 .wp2
-    size=$(stat -c %s "$tmp/warp.tar.xz")
-    split -b $(( (size + 1) / 2 + 1 )) "$tmp/warp.tar.xz" "$tmp/part_"
-    mv "$tmp/part_aa" .wp1/ && mv "$tmp/part_ab" .wp2/
-    for d in .wp1 .wp2; do grep -qx "/$d/" .git/info/exclude 2>/dev/null || echo "/$d/" >> .git/info/exclude; done
+    split_in_parts "$tmp/warp.tar.xz"
     rm -rf "$tmp"
-    du -sh .wp1 .wp2
+    ;;
+  split)
+    tmp=$(mktemp -d)
+    cat .wp[0-9]/part_* > "$tmp/warp.tar.xz"
+    xz -t "$tmp/warp.tar.xz"
+    split_in_parts "$tmp/warp.tar.xz"
+    rm -rf "$tmp"
     ;;
   stash)
-    mkdir -p /tmp/warp_parts && cp .wp1/part_aa /tmp/warp_parts/ && ls -la /tmp/warp_parts
+    mkdir -p /tmp/warp_parts && cp .wp[0-9]/part_* /tmp/warp_parts/ && ls -la /tmp/warp_parts
     ;;
   unpack)
     site=${2:-/tmp/site}
-    [ -f /tmp/warp_parts/part_aa ] || { echo "no /tmp/warp_parts/part_aa: run 'stash' in the call before, on the same machine"; exit 1; }
-    mkdir -p "$site" && cat /tmp/warp_parts/part_aa .wp2/part_ab | xz -d | tar xf - -C "$site"
+    mkdir -p /tmp/warp_parts && cp .wp[0-9]/part_* /tmp/warp_parts/
+    n=$(ls /tmp/warp_parts | wc -l)
+    [ "$n" -eq $PARTS ] || { echo "$n of $PARTS parts in /tmp/warp_parts: run 'stash' in the calls before, on the same machine"; exit 1; }
+    mkdir -p "$site" && cat /tmp/warp_parts/part_* | xz -d | tar xf - -C "$site"
     PYTHONPATH="$site${PYTHONPATH:+:$PYTHONPATH}" python3 -c "import warp; print('warp', warp.__version__)"
     ;;
   *)
-    echo "usage: bash bench/warp_parts.sh pack [VERSION] | stash | unpack [SITE]"; exit 2
+    echo "usage: bash bench/warp_parts.sh pack [VERSION] | split | stash | unpack [SITE]"; exit 2
     ;;
 esac

@@ -29,16 +29,16 @@ def _poly3(x: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def heldout_r2(x: np.ndarray, y: np.ndarray, ridge: float = 1e-3) -> np.ndarray:
-    """Per-output R^2 on the last N_TEST rows of a cubic ridge regression fitted on the first N_FIT."""
-    keep = x.std(0) > 1e-9                     # constant columns (the clock at reset) carry nothing
+def heldout_r2(x: np.ndarray, y: np.ndarray, ridge: float = 1e-3, n_fit: int = N_FIT) -> np.ndarray:
+    """Per-output R^2 on the rows after the first n_fit of a cubic ridge regression fitted on those."""
+    keep = x[:n_fit].std(0) > 1e-9             # constant columns (the clock at reset) carry nothing
     x = x[:, keep]
-    mu, sd = x[:N_FIT].mean(0), x[:N_FIT].std(0)
+    mu, sd = x[:n_fit].mean(0), x[:n_fit].std(0)
     f = _poly3((x - mu) / sd)
-    a, b = f[:N_FIT], f[N_FIT:]
-    w = np.linalg.solve(a.T @ a + ridge * N_FIT * np.eye(a.shape[1]), a.T @ y[:N_FIT])
-    resid = y[N_FIT:] - b @ w
-    return 1.0 - (resid ** 2).sum(0) / ((y[N_FIT:] - y[N_FIT:].mean(0)) ** 2).sum(0)
+    a, b = f[:n_fit], f[n_fit:]
+    w = np.linalg.solve(a.T @ a + ridge * n_fit * np.eye(a.shape[1]), a.T @ y[:n_fit])
+    resid = y[n_fit:] - b @ w
+    return 1.0 - (resid ** 2).sum(0) / ((y[n_fit:] - y[n_fit:].mean(0)) ** 2).sum(0)
 
 
 @pytest.fixture(scope="module", params=["peg", "lever", "door"])
