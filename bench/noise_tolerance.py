@@ -33,6 +33,9 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a TrainConfig override, e.g. skill.n_components=5")
+    p.add_argument("--with-noise", action="store_true",
+                   help="also each offset on top of N(0, sigma) on every axis: whether one fixed shift "
+                        "of the observed target (what a blind agent can learn) tolerates the noise")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     cfg = trainer.TrainConfig(env=args.env, agent="gmm", sensor=False, noise=0.0, time_aware=False)
@@ -81,6 +84,11 @@ def main() -> None:
     for axis, name in enumerate("xyz"):
         record(f"N(0, {args.sigma}) on {name}", zero, zero.at[axis].set(args.sigma))
     record(f"N(0, {args.sigma}) on xyz", zero, jnp.full(3, args.sigma))
+    if args.with_noise:
+        for axis, name in enumerate("xyz"):
+            for mm in args.offsets_mm:
+                record(f"{name} {mm:+.0f} mm + N(0, {args.sigma}) xyz", zero.at[axis].set(mm / 1000),
+                       jnp.full(3, args.sigma))
     if args.json:
         out = {"env": args.env, "episodes": args.episodes, "seed": args.seed, "set": args.set,
                "device": jax.devices()[0].device_kind, "rows": rows}
