@@ -47,9 +47,9 @@ def main() -> None:
     t0 = time.perf_counter()
     cfg = trainer.TrainConfig(env=args.env, agent="gmm", sensor=False, noise=args.noise, time_aware=True)
     program = run.prepare(cfg)
-    env, spec, skill = program.env, program.spec, program.skill
-    base_cond = trainer.make_setup(program.cfg, env, skill).base_cond
-    n_decisions = math.ceil(program.cfg.episode_steps / spec.window)
+    su = trainer.make_setup(program.cfg, program.env, program.skill)   # what the trainer reads
+    env, spec = su.env, su.spec
+    n_decisions = math.ceil(su.cfg.episode_steps / spec.window)
     keys = run.episode_keys(jax.random.key(args.seed), 0, args.episodes)
 
     @jax.jit
@@ -59,9 +59,9 @@ def main() -> None:
             a = jnp.zeros(spec.action_dim)
 
             def body(s, _):
-                obs = agents.sac_obs(env, s, with_image=False, time_aware=True)["state"]
+                obs = trainer.observe(su, s)["state"]   # the SAC state, as in training
                 live = ~s.done
-                s2, info = agents.decision(env, spec, skill, base_cond, s, a)
+                s2, info = agents.decision(env, spec, su.skill, su.base_cond, s, a)
                 return s2, (obs, live, info["success"])
 
             _, (obs, live, success) = jax.lax.scan(body, s, None, length=n_decisions)
