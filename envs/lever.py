@@ -4,6 +4,16 @@ Scene `assets/lever.xml`: the handle (a capsule post 50 mm above its base) rides
 (range 0..60 mm, joint friction and damping so it neither drifts nor follows a light brush).
 Reaching `success_slide` is the end stop that "turns the light on" (`decorate_scene` colours the
 light geom in renders). The sensor is a static depth camera looking at the lever.
+
+Success is the paper's "grasps the lever accurately and slides it to the end": the episode ends
+when the slide reaches `success_slide`, and succeeds only if the grasp reflex has closed and the
+handle's grip point then lies within `grip_tolerance` of the TCP across the track (y) and in
+height (z). The 40 mm pads and the end stop forgive a sloppy grasp physically (a pad pushing the
+post, a grip at the post's tip, a pull past the end), so without this check a schedule of
+changes that knows nothing of the target error (lower, wider, further) tolerates the noise
+instead of correcting it (BENCHMARKS.md, "The lever needs no information to beat its GMM").
+Ending the episode at the end stop keeps a gripper that slides along the clamped post from
+being scored once it happens to pass the grip point.
 """
 from __future__ import annotations
 
@@ -16,6 +26,7 @@ import mujoco
 from mujoco import mjx
 
 from envs import camera
+from envs.base import State
 from envs.handle_task import HandleTaskConfig, HandleTaskEnv
 
 LIGHT_ON = (1.0, 0.9, 0.2, 1.0)
@@ -29,6 +40,10 @@ class LeverConfig(HandleTaskConfig):
     lever_friction: float = 2.0      # slide joint frictionloss (N): an ungrasped lever stays put
     lever_damping: float = 5.0       # slide joint damping (N s/m)
     slide_overshoot: float = 0.025   # expert: aim this far past the end stop (the grasp has some play)
+    # |grip point - TCP| (y, z) allowed at the end stop: y the post's radius (the pads' centre line
+    # through the post), z the upper half of the post; the base skill with the true target stays
+    # within 0.5 / 8.4 mm (BENCHMARKS.md, "The lever's accurate grasp")
+    grip_tolerance: tuple[float, float] = (0.008, 0.015)
 
     def validate(self) -> None:
         super().validate()
@@ -38,12 +53,15 @@ class LeverConfig(HandleTaskConfig):
             raise ValueError(
                 f"lever_friction and lever_damping must be >= 0, got {self.lever_friction}, {self.lever_damping}"
             )
+        if len(self.grip_tolerance) != 2 or min(self.grip_tolerance) <= 0:
+            raise ValueError(f"grip_tolerance must be (y, z) with both > 0, got {self.grip_tolerance}")
 
 
 class LeverEnv(HandleTaskEnv):
     """Obs "image" is (1, H, W) depth / camera_far from the static `depth_cam`."""
 
     config_class: ClassVar[type[LeverConfig]] = LeverConfig
+    behaviour_version: ClassVar[int] = 3   # 3: success needs the accurate grasp (2026-12-24)
     xml_name: ClassVar[str] = "lever.xml"
     image_channels: ClassVar[int] = 1
     camera_name: ClassVar[str] = "depth_cam"
@@ -64,6 +82,27 @@ class LeverEnv(HandleTaskEnv):
     @property
     def success_threshold(self) -> float:
         return self.config.success_slide
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """`HandleTaskEnv.step`, but the end stop ends the episode, and succeeds only when reached
+        with an accurate grasp (`grip_error` within `grip_tolerance`)."""
+        out = super().step(state, action)
+        unstable = out.terminated & ~(out.metrics["success"] > 0.5)
+        reached = (self.progress(out.data) >= self.success_threshold) & ~unstable
+        grasped = out.info["grasped"]
+        accurate = jnp.all(jnp.abs(self.grip_error(out.data)) <= jnp.asarray(self.config.grip_tolerance))
+        success = reached & grasped & accurate
+        terminated = reached | unstable
+        return out.replace(
+            reward=jnp.where(unstable, 0.0, self._reward(out.data, out.info, success)),
+            terminated=terminated,
+            truncated=(out.info["step"] >= self.config.episode_steps) & ~terminated,
+            metrics=self._metrics(out.data, grasped, success),
+        )
+
+    def grip_error(self, data: mjx.Data) -> jax.Array:
+        """(2,) the handle's grip point minus the TCP, across the track (y) and in height (z), m."""
+        return (data.site_xpos[self._handle] - data.qpos[0:3])[1:3]
 
     def expert_pull(self, pos: jax.Array, target: jax.Array) -> jax.Array:
         travel = float(self.mj_model.joint("lever").range[1])

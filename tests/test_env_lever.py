@@ -122,3 +122,16 @@ def test_dense_reward_shapes_reach_grasp_and_slide(lever):
 
 def test_nan_ends_episode(lever):
     checks.check_nan_ends_episode(lever)
+
+
+def test_only_an_accurate_grasp_succeeds(lever):
+    # the expert aimed 20 mm below the grip point still grasps the post (the beam crosses it) and
+    # slides the lever to the end stop, but 20 mm off in height is past grip_tolerance's 15 mm:
+    # the episode ends there, failed; 10 mm below is within it
+    low, progress, grasped = checks.run_expert(lever, 70, np.array([0.0, 0.0, -0.02]), 150)
+    assert grasped.all() and np.all(progress >= LeverConfig().success_slide), (grasped, progress)
+    assert not low.any()
+    near, _, _ = checks.run_expert(lever, 70, np.array([0.0, 0.0, -0.01]), 150)
+    assert near.all()
+    with pytest.raises(ValueError, match="grip_tolerance"):
+        LeverEnv(grip_tolerance=(0.008, 0.0))

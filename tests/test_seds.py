@@ -279,3 +279,36 @@ def test_check_stability_ignores_samples_at_the_equilibrium():
     samples = jnp.concatenate([jnp.zeros((4, 2)), jax.random.normal(jax.random.key(8), (50, 2))])
     report = stability.check_stability(model, samples=samples)
     assert report.stable and report.n_samples == 50, str(report)
+
+
+def _bent_demos(n=8, steps=60, seed=0):
+    """Env-style demos (pose, velocity, length, target) of S-bent 3-D paths into a goal from
+    either side of it (two bundles: restarts of a K=3 fit end in different optima)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 3.0, steps)[:, None]
+    pose, vel = [], []
+    for i in range(n):
+        side = 1 if i % 2 else -1
+        x0 = rng.uniform([0.1, -0.3, 0.05], [0.2, -0.2, 0.1]) * np.array([side, 1, 1])
+        p = x0 * np.exp(-1.5 * t) + 0.08 * np.sin(3.0 * t) * np.exp(-t) * np.array([0.0, side, -1.0])
+        pose.append(p)
+        vel.append(np.gradient(p, t[:, 0], axis=0))
+    target = rng.uniform(-0.01, 0.01, (n, 3))
+    pose = np.asarray(pose) + target[:, None, :]
+    return {"pose": pose, "velocity": np.asarray(vel), "length": np.full(n, steps), "target": target}
+
+
+def test_fit_skill_keeps_the_lowest_loss_of_its_restarts():
+    from sacgmm_jax.refine import skill_fit
+
+    demos = _bent_demos()
+    key = jax.random.key(4)
+    cfg = skill_fit.SkillConfig(n_components=3, max_iter=60, fit_restarts=3)
+    one = skill_fit.SkillConfig(n_components=3, max_iter=60, fit_restarts=1)
+    _, kept = skill_fit.fit_skill(key, demos, cfg)
+    keys = [key, jax.random.fold_in(key, 1), jax.random.fold_in(key, 2)]
+    singles = [float(skill_fit.fit_skill(k, demos, one)[1].loss) for k in keys]
+    assert min(singles) < singles[0] - 1e-5, singles   # a later restart wins on these demos
+    assert float(kept.loss) == pytest.approx(min(singles), rel=1e-5), (float(kept.loss), singles)
+    with pytest.raises(ValueError, match="fit_restarts must be an integer >= 1, got 0"):
+        skill_fit.fit_skill(key, demos, skill_fit.SkillConfig(fit_restarts=0))

@@ -28,6 +28,10 @@ class SkillConfig:
     subsample: int = 2           # keep every n-th demo point
     n_demos: int = 20
     demo_seed: int = 0
+    # independent SEDS fits (EM init + L-BFGS) from different keys; the lowest loss is kept: one
+    # fit can stall in a poor optimum (on the lever's demos 0.61-0.86 against 0.36, the base GMM
+    # 23-85% against 100% with the true target; BENCHMARKS.md, "The skill's fit restarts")
+    fit_restarts: int = 5
 
 
 @struct.dataclass
@@ -61,8 +65,12 @@ def check_demos(demos: dict, dim: int = 3) -> None:
 
 
 def fit_skill(key: jax.Array, demos: dict, cfg: SkillConfig) -> tuple[Skill, seds.SedsInfo]:
-    """Fit the skill to env demos (as from `envs.expert_demos.collect_demos`)."""
+    """Fit the skill to env demos (as from `envs.expert_demos.collect_demos`): `cfg.fit_restarts`
+    SEDS fits, the first from `key` and restart i from `fold_in(key, i)`, and the one with the
+    lowest loss kept (ties: the earliest). Returns the skill and the kept fit's `SedsInfo`."""
     check_demos(demos)
+    if not isinstance(cfg.fit_restarts, int) or cfg.fit_restarts < 1:
+        raise ValueError(f"fit_restarts must be an integer >= 1, got {cfg.fit_restarts!r}")
     pose = np.asarray(demos["pose"], np.float64)
     vel = np.asarray(demos["velocity"], np.float64)
     length = np.asarray(demos["length"])
@@ -72,10 +80,18 @@ def fit_skill(key: jax.Array, demos: dict, cfg: SkillConfig) -> tuple[Skill, sed
     x = pose - (target + goal_offset)[:, None, :]
     t = np.arange(pose.shape[1])
     mask = (t[None, :] < length[:, None]) & (t[None, :] % cfg.subsample == 0)
-    model, info = seds.fit_seds(
-        key, x[mask], vel[mask], cfg.n_components, objective=cfg.objective, eps=cfg.eps,
-        max_iter=cfg.max_iter,
-    )
+    options = dict(objective=cfg.objective, eps=cfg.eps, max_iter=cfg.max_iter)
+    model, info = seds.fit_seds(key, x[mask], vel[mask], cfg.n_components, **options)
+    if cfg.fit_restarts > 1:
+        # the first fit unbatched, so that a one-restart config and a won first restart agree bitwise
+        n = cfg.fit_restarts - 1
+        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(1, n + 1))
+        tile = lambda a: np.broadcast_to(a, (n,) + a.shape)  # noqa: E731
+        more, more_info = seds.fit_seds_batch(keys, tile(x[mask]), tile(vel[mask]), cfg.n_components, **options)
+        losses = np.concatenate([[float(info.loss)], np.asarray(more_info.loss, np.float64)])
+        best = int(np.argmin(np.where(np.isfinite(losses), losses, np.inf)))
+        if best > 0:
+            model, info = jax.tree.map(lambda a: a[best - 1], (more, more_info))
     return Skill(gmm=seds.to_gmm(model), goal_offset=jnp.asarray(goal_offset, jnp.float32)), info
 
 

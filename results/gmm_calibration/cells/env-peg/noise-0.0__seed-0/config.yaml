@@ -22,6 +22,7 @@ reward_scale: 100.0
 episode_steps: 300
 image_size: 64
 camera_fovy: 0.0
+physics: jax
 time_aware: false
 sac:
   hidden:
@@ -73,6 +74,7 @@ skill:
   subsample: 2
   n_demos: 20
   demo_seed: 0
+  fit_restarts: 5
 demos: ''
 demo_tolerance: 0.05
 cache_dir: runs/cache

@@ -6,7 +6,7 @@ interactions: 4096
 window: 32
 updates_per_iteration: 16
 warmup: 256
-buffer_capacity: 100000
+buffer_capacity: 8192
 chunk_iterations: 4
 eval_every: 512
 eval_episodes: 10
@@ -22,6 +22,7 @@ reward_scale: 100.0
 episode_steps: 300
 image_size: 64
 camera_fovy: 0.0
+physics: jax
 time_aware: true
 sac:
   hidden:
@@ -73,6 +74,7 @@ skill:
   subsample: 2
   n_demos: 20
   demo_seed: 0
+  fit_restarts: 5
 demos: ''
 demo_tolerance: 0.1
 cache_dir: runs/cache
