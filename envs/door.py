@@ -93,24 +93,14 @@ class DoorEnv(HandleTaskEnv):
         m = self.mj_model  # both positions are in the door body's frame, which is not rotated
         return (m.jnt_pos[m.joint("hinge").id] - m.site_pos[m.site("handle").id])[0:2]
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """`HandleTaskEnv.step`, but only a door opened by its grasped handle succeeds.
+    def outcome(self, data: mjx.Data, grasped: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Only a door opened by its grasped handle succeeds (and ends the episode).
 
         A push door also swings open when a pad's front or the stop merely pokes the handle (a
         near miss of the mouth): that would make the task blind to the aim, so it does not count.
         """
-        out = super().step(state, action)
-        opened = out.metrics["success"] > 0.5            # past the angle and stable
-        unstable = out.terminated & ~opened
-        grasped = out.info["grasped"]
-        success = opened & grasped
-        terminated = success | unstable
-        return out.replace(
-            reward=jnp.where(unstable, 0.0, self._reward(out.data, out.info, success)),
-            terminated=terminated,
-            truncated=(out.info["step"] >= self.config.episode_steps) & ~terminated,
-            metrics=self._metrics(out.data, grasped, success),
-        )
+        opened = self.progress(data) >= self.success_threshold
+        return opened & grasped, opened & grasped
 
     def expert_action(self, state: State, target: jax.Array) -> jax.Array:
         """Straight in: line up in x and z faster than closing in along y, then follow the arc.

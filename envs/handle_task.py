@@ -120,6 +120,12 @@ class HandleTaskEnv(MjxEnv):
         """Progress (joint position) at and beyond which the episode succeeds."""
         raise NotImplementedError
 
+    def outcome(self, data: mjx.Data, grasped: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(success, ends) () bool of a stable step: by default the progress joint at or past
+        `success_threshold` both succeeds and ends the episode."""
+        reached = self.progress(data) >= self.success_threshold
+        return reached, reached
+
     def expert_pull(self, pos: jax.Array, target: jax.Array) -> jax.Array:
         """Expert's goal position (3,) once the handle is grasped, from TCP pos (3,) and target (3,)."""
         raise NotImplementedError
@@ -177,9 +183,10 @@ class HandleTaskEnv(MjxEnv):
         fingers = jnp.where(grasped, cfg.grip_close, 0.0)
         data = self.physics(state.data, jnp.concatenate([action, jnp.stack([fingers, fingers])]), model)
         unstable = is_unstable(data)
-        success = (data.qpos[self.progress_adr] >= self.success_threshold) & ~unstable
+        success, ends = self.outcome(data, grasped)
+        success = success & ~unstable
         info = {**state.info, "grasped": grasped, "step": state.info["step"] + 1}
-        terminated = success | unstable
+        terminated = (ends & ~unstable) | unstable
         truncated = (info["step"] >= cfg.episode_steps) & ~terminated
         state = state.replace(
             data=data,

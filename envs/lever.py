@@ -26,7 +26,6 @@ import mujoco
 from mujoco import mjx
 
 from envs import camera
-from envs.base import State
 from envs.handle_task import HandleTaskConfig, HandleTaskEnv
 
 LIGHT_ON = (1.0, 0.9, 0.2, 1.0)
@@ -83,22 +82,12 @@ class LeverEnv(HandleTaskEnv):
     def success_threshold(self) -> float:
         return self.config.success_slide
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """`HandleTaskEnv.step`, but the end stop ends the episode, and succeeds only when reached
-        with an accurate grasp (`grip_error` within `grip_tolerance`)."""
-        out = super().step(state, action)
-        unstable = out.terminated & ~(out.metrics["success"] > 0.5)
-        reached = (self.progress(out.data) >= self.success_threshold) & ~unstable
-        grasped = out.info["grasped"]
-        accurate = jnp.all(jnp.abs(self.grip_error(out.data)) <= jnp.asarray(self.config.grip_tolerance))
-        success = reached & grasped & accurate
-        terminated = reached | unstable
-        return out.replace(
-            reward=jnp.where(unstable, 0.0, self._reward(out.data, out.info, success)),
-            terminated=terminated,
-            truncated=(out.info["step"] >= self.config.episode_steps) & ~terminated,
-            metrics=self._metrics(out.data, grasped, success),
-        )
+    def outcome(self, data: mjx.Data, grasped: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The end stop ends the episode, and succeeds only when reached with an accurate grasp
+        (`grip_error` within `grip_tolerance`)."""
+        reached = self.progress(data) >= self.success_threshold
+        accurate = jnp.all(jnp.abs(self.grip_error(data)) <= jnp.asarray(self.config.grip_tolerance))
+        return reached & grasped & accurate, reached
 
     def grip_error(self, data: mjx.Data) -> jax.Array:
         """(2,) the handle's grip point minus the TCP, across the track (y) and in height (z), m."""
