@@ -3,7 +3,7 @@
 Scene `assets/lever.xml`: the handle (a capsule post 50 mm above its base) rides a slide joint
 (range 0..60 mm, joint friction and damping so it neither drifts nor follows a light brush).
 Reaching `success_slide` is the end stop that "turns the light on" (`decorate_scene` colours the
-light geom in renders). The sensor is a static depth camera looking at the lever.
+light geom in renders). The sensor is a static depth camera looking straight down on the lever.
 
 Success is the paper's "grasps the lever accurately and slides it to the end": the episode ends
 when the slide reaches `success_slide`, and succeeds only if the grasp reflex has closed and the

@@ -181,13 +181,14 @@ def check_sensor_sees_handle(c: Compiled, state) -> np.ndarray:
     return rc
 
 
-def check_moving_target_moves_image(c: Compiled, state) -> None:
+def check_moving_target_moves_image(c: Compiled, state, min_changed: int = 20) -> None:
+    """A 3 cm move of the object moves the handle's pixel and changes >= `min_changed` pixels."""
     rc0 = check_sensor_sees_handle(c, state)
     moved = shift_object(c, state, np.array([0.03, 0.0, 0.0]))
     rc1 = check_sensor_sees_handle(c, moved)
     assert np.all(np.abs(rc1 - rc0).sum(axis=1) >= 2), (rc0, rc1)
     changed = np.abs(np.asarray(c.image(moved)) - np.asarray(c.image(state))) > 0.01
-    assert np.all(changed.reshape(len(changed), -1).sum(-1) >= 20), changed.reshape(len(changed), -1).sum(-1)
+    assert np.all(changed.reshape(len(changed), -1).sum(-1) >= min_changed), changed.reshape(len(changed), -1).sum(-1)
 
 
 def check_nan_ends_episode(c: Compiled) -> None:

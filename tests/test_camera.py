@@ -92,7 +92,8 @@ def test_depth_image_scaling(scenes, casts):
     dist = np.asarray(casts[0][0])
     cam = env.camera
     assert image.shape == (1, 64, 64) and image.dtype == np.float32
-    np.testing.assert_allclose(image[0], np.clip((dist - cam.near) / (cam.far - cam.near), 0, 1), atol=1e-6)
+    # atol: the jitted cast and this eager one round a float32 depth differently (~1e-6 m)
+    np.testing.assert_allclose(image[0], np.clip((dist - cam.near) / (cam.far - cam.near), 0, 1), atol=1e-5)
 
 
 def test_lambert_shading_closed_form():

@@ -85,7 +85,9 @@ def test_depth_sees_lever(lever):
 
 
 def test_moving_lever_moves_depth(lever):
-    checks.check_moving_target_moves_image(lever, lever.reset(checks.keys(41)))
+    # from above, a base lowered 17 mm (its top 3 mm over the table) leaves the handle, a disk of ~3
+    # pixels, and the light to change: 13 pixels in the first of these resets
+    checks.check_moving_target_moves_image(lever, lever.reset(checks.keys(41)), min_changed=10)
 
 
 def test_no_leakage(lever):

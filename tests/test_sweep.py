@@ -367,6 +367,7 @@ def test_sharded_over_4_devices_equals_unsharded(swept, tmp_path, processes):
     ({"axes": {}}, r"sweep spec needs 'axes'"),
     ({"table": "table9"}, r"unknown table 'table9'"),
     ({"base": {"num_envs": "4"}}, r"base: config key 'num_envs' expects int, got '4'"),
+    ({"base": {"sac.ae_lr": "3e-3"}}, r"expects float, got '3e-3' \(str\); write it as 0.003"),
 ])
 def test_bad_specs_give_clear_errors(change, message):
     data = {"name": "bad", "axes": {"seed": [0]}, **change}

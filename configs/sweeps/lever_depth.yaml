@@ -8,7 +8,8 @@
 # scales set to 0), and the state-prediction loss on the latent (`sac.state_prediction`; offline
 # it cut what the latent misses of the target error by 25-40%, in a 4096-decision CPU run it did not
 # help: BENCHMARKS.md, "What the lever's latent holds"). 21 runs in one cell.
-# (Those figures are of the lever's old 20 mm pads; the sweep runs on the current scene.)
+# (Those figures are of the lever's old 20 mm pads and side camera; the sweep runs on the current
+# scene, downward camera, with the lever's keypoint encoder, configs/envs/lever.yaml.)
 name: lever_depth
 table: plain
 base:

@@ -23,7 +23,10 @@
   <worldbody>
     <light pos="0 0 1.2" dir="0 0 -1" diffuse="0.6 0.6 0.6"/>
     <geom name="table" type="plane" size="0.5 0.5 0.01" rgba="0.75 0.75 0.72 1" group="0"/>
-    <camera name="depth_cam" pos="0 -0.2 0.38" xyaxes="1 0 0 0 0.7071 0.7071" fovy="45"/>
+    <!-- the static depth camera looks straight down on the placement region: x, y are image
+         coordinates and the height is the depth, so no axis of the target error hides in another
+         (a view from the gripper's side at 45 degrees mixed y with z; BENCHMARKS.md, "The lever's depth camera") -->
+    <camera name="depth_cam" pos="0 0.12 0.55" xyaxes="1 0 0 0 1 0" fovy="45"/>
 
     <!-- TCP (the point between the pads) sits at qpos[0:3] of the three slide joints -->
     <body name="gripper" pos="0 0 0" gravcomp="1">

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import re
 import types
 import typing
@@ -165,7 +166,13 @@ def _check_value(key: str, value: Any, where: str) -> None:
         ok = lambda v: isinstance(v, (list, tuple)) and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
     if not ok(value):
         name = getattr(tp, "__name__", str(tp))
-        raise ValueError(f"{where}: config key {key!r} expects {name}, got {value!r} ({type(value).__name__})")
+        hint = ""
+        if tp is float and isinstance(value, str):
+            try:   # YAML 1.1 reads an exponent without a dot (3e-3) as a string
+                hint = f"; write it as {float(value)!r}" if math.isfinite(float(value)) else ""
+            except ValueError:
+                pass
+        raise ValueError(f"{where}: config key {key!r} expects {name}, got {value!r} ({type(value).__name__}){hint}")
 
 
 def _is_bundle(values: tuple) -> bool:

@@ -43,7 +43,7 @@ sac:
   - 2
   - 2
   - 2
-  spatial_softmax: false
+  spatial_softmax: true
   target_entropy: null
   actor_lr: 0.0003
   critic_lr: 0.0003
