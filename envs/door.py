@@ -99,8 +99,8 @@ class DoorEnv(HandleTaskEnv):
         A push door also swings open when a pad's front or the stop merely pokes the handle (a
         near miss of the mouth): that would make the task blind to the aim, so it does not count.
         """
-        opened = self.progress(data) >= self.success_threshold
-        return opened & grasped, opened & grasped
+        success = self.reached(data) & grasped
+        return success, success
 
     def expert_action(self, state: State, target: jax.Array) -> jax.Array:
         """Straight in: line up in x and z faster than closing in along y, then follow the arc.

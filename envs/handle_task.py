@@ -120,10 +120,14 @@ class HandleTaskEnv(MjxEnv):
         """Progress (joint position) at and beyond which the episode succeeds."""
         raise NotImplementedError
 
+    def reached(self, data: mjx.Data) -> jax.Array:
+        """() bool: the progress joint at or past `success_threshold`."""
+        return self.progress(data) >= self.success_threshold
+
     def outcome(self, data: mjx.Data, grasped: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """(success, ends) () bool of a stable step: by default the progress joint at or past
-        `success_threshold` both succeeds and ends the episode."""
-        reached = self.progress(data) >= self.success_threshold
+        """(success, ends) () bool of a stable step: by default `reached` both succeeds and ends
+        the episode."""
+        reached = self.reached(data)
         return reached, reached
 
     def expert_pull(self, pos: jax.Array, target: jax.Array) -> jax.Array:
@@ -186,7 +190,7 @@ class HandleTaskEnv(MjxEnv):
         success, ends = self.outcome(data, grasped)
         success = success & ~unstable
         info = {**state.info, "grasped": grasped, "step": state.info["step"] + 1}
-        terminated = (ends & ~unstable) | unstable
+        terminated = ends | unstable
         truncated = (info["step"] >= cfg.episode_steps) & ~terminated
         state = state.replace(
             data=data,

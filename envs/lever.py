@@ -57,7 +57,8 @@ class LeverConfig(HandleTaskConfig):
 
 
 class LeverEnv(HandleTaskEnv):
-    """Obs "image" is (1, H, W) depth / camera_far from the static `depth_cam`."""
+    """Obs "image" is (1, H, W) depth, (depth - camera_near) / (camera_far - camera_near), from
+    the static `depth_cam` above the lever."""
 
     config_class: ClassVar[type[LeverConfig]] = LeverConfig
     behaviour_version: ClassVar[int] = 3   # 3: success needs the accurate grasp (2026-12-24)
@@ -85,7 +86,7 @@ class LeverEnv(HandleTaskEnv):
     def outcome(self, data: mjx.Data, grasped: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The end stop ends the episode, and succeeds only when reached with an accurate grasp
         (`grip_error` within `grip_tolerance`)."""
-        reached = self.progress(data) >= self.success_threshold
+        reached = self.reached(data)
         accurate = jnp.all(jnp.abs(self.grip_error(data)) <= jnp.asarray(self.config.grip_tolerance))
         return reached & grasped & accurate, reached
 

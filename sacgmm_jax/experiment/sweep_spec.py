@@ -167,11 +167,12 @@ def _check_value(key: str, value: Any, where: str) -> None:
     if not ok(value):
         name = getattr(tp, "__name__", str(tp))
         hint = ""
-        if tp is float and isinstance(value, str):
-            try:   # YAML 1.1 reads an exponent without a dot (3e-3) as a string
-                hint = f"; write it as {float(value)!r}" if math.isfinite(float(value)) else ""
+        if tp is float and isinstance(value, str):   # YAML 1.1 reads 3e-3 (no dot) as a string
+            try:
+                number = float(value)
             except ValueError:
-                pass
+                number = math.nan
+            hint = f"; write it as {number!r}" if math.isfinite(number) else ""
         raise ValueError(f"{where}: config key {key!r} expects {name}, got {value!r} ({type(value).__name__}){hint}")
 
 
