@@ -110,7 +110,7 @@ def test_spec_splits_vmapped_and_compiled_axes(point):
 
 def test_every_paper_spec_expands():
     for name, n_cells, n_runs in [("table1", 8, 40), ("table2", 14, 140), ("table3", 4, 20),
-                                  ("door", 4, 20), ("tiny", 2, 8)]:
+                                  ("door", 7, 35), ("tiny", 2, 8)]:
         cells = sweep_spec.expand(sweep_spec.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml"))
         assert (len(cells), sum(len(c.runs) for c in cells)) == (n_cells, n_runs), name
 
@@ -429,9 +429,13 @@ def test_paper_layouts_render(name, tmp_path):
     if name == "table3":
         assert "| SAC | dense | 61440 (paper 60K) |" in md and "[paper 30%]" in md and "[paper 81%]" in md
     if name == "door":
-        assert "Door Opening" in lines[0] and "[paper 90%]" in md
+        assert lines[0] == "| Model | Door Opening, no RGB | Door Opening, with RGB |", lines[0]
+        # the paper's real-robot figures where it ran them: the GMM without a sensor, SAC-GMM with the camera
+        assert "| GMM | 50 ± 0% (n=5) [paper 10%] | x [paper x] |" in md, md
+        assert "| SAC-GMM | 50 ± 0% (n=5) [paper -] | 50 ± 0% (n=5) [paper 90%] |" in md, md
         # the paper reports no SAC on the door: "-", not its "x" (not applicable)
         part = tables._layout(spec.table, [r for r in runs if r["cfg"].agent != "sac"], [r["cfg"] for r in runs])[0]
-        assert "| SAC | not run [paper -] |" in part, part
+        assert "| SAC | not run [paper -] | not run [paper -] |" in part, part
+        assert {panel_of(r["cfg"]) for r in runs} == {"Door Opening, RGB off", "Door Opening, RGB on"}
     tables.plot_curves(runs, tmp_path / "c.png", panel_of, line_of, name)
     assert (tmp_path / "c.png").stat().st_size > 1000

@@ -8,7 +8,7 @@ difference to the base GMM on the same episodes (+- its sample std over seeds). 
   table1  models x {peg, lever}                          (paper Table I)
   table2  models x env x {no noise, noise} x {no sensor, sensor}   (Table II)
   table3  (model, reward, interactions) x env            (Table III)
-  curve   models x env, for learning curves (the door)
+  curve   models x env [x {no sensor, sensor} where both run], for learning curves (the door)
   plain   one row per cell and vmapped setting (any other sweep)
 """
 from __future__ import annotations
@@ -128,9 +128,17 @@ def _layout(table: str, runs: list[dict], planned: list | None = None):
     envs = _envs(planned)
     if table in ("table1", "curve"):
         paper = {**PAPER_TABLE1, **PAPER_DOOR}   # a table1-layout sweep may hold the door too
-        md = _grid(runs, planned, agent, lambda c: c.env, list(MODELS), envs, MODELS.get,
-                   [ENVS.get(e, e) for e in envs], lambda a, e: paper.get((a, e)))
-        return md, lambda c: ENVS.get(c.env, c.env), model
+        if len({c.sensor for c in planned}) < 2:
+            md = _grid(runs, planned, agent, lambda c: c.env, list(MODELS), envs, MODELS.get,
+                       [ENVS.get(e, e) for e in envs], lambda a, e: paper.get((a, e)))
+            return md, lambda c: ENVS.get(c.env, c.env), model
+        # sensor on and off: a column each; the paper's figure goes where the paper ran that model
+        # (the GMM without a sensor, the others with theirs)
+        cols = [(e, s) for e in envs for s in (False, True)]
+        labels = [f"{ENVS.get(e, e)}, {'with' if s else 'no'} {SENSORS.get(e, 'sensor')}" for e, s in cols]
+        md = _grid(runs, planned, agent, lambda c: (c.env, c.sensor), list(MODELS), cols, MODELS.get, labels,
+                   lambda a, col: paper.get((a, col[0])) if col[1] == (a != "gmm") else None)
+        return md, lambda c: f"{ENVS.get(c.env, c.env)}, {SENSORS.get(c.env, 'sensor')} {'on' if c.sensor else 'off'}", model
     if table == "table2":
         cols = [(e, n, s) for e in envs for n, s in T2_COLUMNS]
         labels = [f"{ENVS.get(e, e)}, {'with' if n else 'no'} noise, {'with' if s else 'no'} {SENSORS.get(e, 'sensor')}"
