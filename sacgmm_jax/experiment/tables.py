@@ -114,6 +114,16 @@ def _grid(runs: list[dict], planned: list, row_of: Callable, col_of: Callable, r
     return "\n".join(lines)
 
 
+def _with_sensor(env: str, on: bool) -> str:
+    """A column's sensor setting: 'with RGB' / 'no RGB'."""
+    return f"{'with' if on else 'no'} {SENSORS.get(env, 'sensor')}"
+
+
+def _sensor_on(cfg) -> str:
+    """A curve panel's sensor setting: 'RGB on' / 'RGB off'."""
+    return f"{SENSORS.get(cfg.env, 'sensor')} {'on' if cfg.sensor else 'off'}"
+
+
 def _envs(cfgs):
     return [e for e in list(ENVS) + sorted({c.env for c in cfgs} - set(ENVS)) if any(c.env == e for c in cfgs)]
 
@@ -135,17 +145,16 @@ def _layout(table: str, runs: list[dict], planned: list | None = None):
         # sensor on and off: a column each; the paper's figure goes where the paper ran that model
         # (the GMM without a sensor, the others with theirs)
         cols = [(e, s) for e in envs for s in (False, True)]
-        labels = [f"{ENVS.get(e, e)}, {'with' if s else 'no'} {SENSORS.get(e, 'sensor')}" for e, s in cols]
+        labels = [f"{ENVS.get(e, e)}, {_with_sensor(e, s)}" for e, s in cols]
         md = _grid(runs, planned, agent, lambda c: (c.env, c.sensor), list(MODELS), cols, MODELS.get, labels,
                    lambda a, col: paper.get((a, col[0])) if col[1] == (a != "gmm") else None)
-        return md, lambda c: f"{ENVS.get(c.env, c.env)}, {SENSORS.get(c.env, 'sensor')} {'on' if c.sensor else 'off'}", model
+        return md, lambda c: f"{ENVS.get(c.env, c.env)}, {_sensor_on(c)}", model
     if table == "table2":
         cols = [(e, n, s) for e in envs for n, s in T2_COLUMNS]
-        labels = [f"{ENVS.get(e, e)}, {'with' if n else 'no'} noise, {'with' if s else 'no'} {SENSORS.get(e, 'sensor')}"
-                  for e, n, s in cols]
+        labels = [f"{ENVS.get(e, e)}, {'with' if n else 'no'} noise, {_with_sensor(e, s)}" for e, n, s in cols]
         md = _grid(runs, planned, agent, lambda c: (c.env, c.noise > 0, c.sensor), list(MODELS), cols, MODELS.get, labels,
                    lambda a, col: PAPER_TABLE2.get((a, *col)))
-        panel = lambda c: f"{c.env}, {'noise' if c.noise > 0 else 'no noise'}, {SENSORS.get(c.env, 'sensor')} {'on' if c.sensor else 'off'}"
+        panel = lambda c: f"{c.env}, {'noise' if c.noise > 0 else 'no noise'}, {_sensor_on(c)}"
         return md, panel, model
     if table == "table3":
         keys = sorted({(c.agent, c.reward, c.interactions) for c in planned},
