@@ -225,6 +225,15 @@ def test_reuse_copies_runs_with_the_same_config_from_another_sweep(swept, tmp_pa
             summary = json.loads((d / "summary.json").read_text())
             assert summary["reused_from"] == str(src) and summary["values"] == r.values
     assert "(n=2)" in (tmp_path / "table.md").read_text()
+    # the GMM does not read the sensor, so its sensor-off runs stand for its sensor-on ones; a
+    # learner's do not
+    spec = {**spec, "name": "point_sensor", "base": {**spec["base"], "sensor": True}}
+    calls = []
+    result = sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), tmp_path / "sensor", prepare=point_prepare(calls),
+                             progress=False, reuse=[swept["out"]], only={"agent": ["gmm"]})
+    assert calls == [] and result["skipped"] == 2
+    assert run_lib.what_it_computes({"agent": "sacgmm", "sensor": True}) != run_lib.what_it_computes(
+        {"agent": "sacgmm", "sensor": False})
     with pytest.raises(ValueError, match="not a sweep output directory"):
         sweep.run_sweep(sweep_spec.SweepSpec.from_dict(spec), tmp_path / "other", prepare=point_prepare(),
                             progress=False, reuse=[tmp_path / "cells"])

@@ -311,8 +311,11 @@ OUTPUTS = ("config.yaml", "skill.npz", "metrics.jsonl", "summary.json", "success
 def what_it_computes(flat: dict) -> dict:
     """A flattened config with buffer_capacity replaced by the replay rows the run fills
     (`trainer.replay_rows`; a capacity above what a run stores changes nothing) and the keys that
-    only set the speed (`trainer.SPEED_ONLY_KEYS`) left out: equal for runs that compute the same."""
+    only set the speed (`trainer.SPEED_ONLY_KEYS`) left out, and the GMM's sensor flag: equal for
+    runs that compute the same."""
     out = {k: v for k, v in flat.items() if k not in trainer.SPEED_ONLY_KEYS}
+    if out.get("agent") == "gmm":   # the GMM never reads the sensor: Table I's GMM is Table II's
+        out.pop("sensor", None)
     try:
         out["buffer_capacity"] = trainer.replay_rows(**{k: flat[k] for k in trainer.REPLAY_ROW_KEYS})
     except (KeyError, TypeError):   # a partial or malformed config: compared key by key as it is

@@ -46,8 +46,7 @@ PAPER_DOOR = {("gmm", "door"): 10, ("sacgmm", "door"): 90}
 
 NOTES = {
     "table1": "Note: the paper's Table I numbers are its Table II's *no-noise*, with-sensor columns "
-              "(GMM 20/54, Res-GMM 30/62, SAC-GMM 86/81), although the issue describes Table I as noisy; "
-              "compare with the noise this sweep ran at in mind.",
+              "(GMM 20/54, Res-GMM 30/62, SAC-GMM 86/81); compare with the noise this sweep ran at in mind.",
     "curve": "Note: the paper's door numbers are from the real robot (GMM 10%, SAC-GMM 90% after ~100 episodes); "
              "ours are the simulated push door.",
 }

@@ -1,0 +1,25 @@
+name: table1
+table: table1
+base:
+  noise: 0.01
+  sensor: true
+  interactions: 20480
+  final_eval_episodes: 100
+  final_eval_batch: 100
+  eval_every: 2048
+axes:
+  agent:
+  - gmm
+  - sac
+  - resgmm
+  - sacgmm
+  env:
+  - peg
+  - lever
+  seed:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+exclude: []
