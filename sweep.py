@@ -80,7 +80,13 @@ def main(argv: list[str] | None = None) -> int:
         from sacgmm_jax.experiment import distributed, sweep, sweep_spec
         from sacgmm_jax.refine.trainer import TrainConfig
 
-        spec = sweep_spec.SweepSpec.load(args.spec, overrides)
+        try:
+            spec = sweep_spec.SweepSpec.load(args.spec, overrides)
+        except ValueError as e:
+            if not overrides:
+                raise
+            raise ValueError(f"{e} (--set applies to every run of the spec, also those --only leaves out: "
+                             "put a key that only some runs take in a spec of those runs)") from None
         if args.compile_cache:
             cli.use_compile_cache(spec.base.get("cache_dir", TrainConfig.cache_dir))
         distributed.initialize_from_flags(args)

@@ -25,8 +25,8 @@ object with the attributes below works. The trainer uses only these:
   env's defaults for those five apply only when it is made directly; a task's own values for
   them (and any other config key) go in `train.yaml` beside its module, the config layer that
   `configs/envs/<env>.yaml` is for a built-in env;
-  `camera_fovy` is passed only when set, and needs that field; `physics` ("jax" | "warp", in
-  `EnvConfig`) likewise.
+  `camera_fovy` is passed only when set, and needs that field; `camera_mount` (the lever's)
+  and `physics` ("jax" | "warp", in `EnvConfig`) likewise.
 - `action_size = 3`: the action is the TCP's Cartesian velocity (m/s); the skill's pose is 3-D.
 - `image_channels`: C of the sensor image (1 depth, 3 RGB, 2 or 6 tactile).
 - `reset(key, target_noise=None) -> State`, pure in `key` (a jax.random key; all randomness

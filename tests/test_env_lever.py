@@ -6,6 +6,7 @@ import pytest
 
 import envs
 import handle_task_checks as checks
+from envs import camera
 from envs.base import take
 from envs.expert_demos import collect_demos
 from envs.lever import LeverConfig, LeverEnv
@@ -88,6 +89,35 @@ def test_moving_lever_moves_depth(lever):
     # from above, a base lowered 17 mm (its top 3 mm over the table) leaves the handle, a disk of ~3
     # pixels, and the light to change: 13 pixels in the first of these resets
     checks.check_moving_target_moves_image(lever, lever.reset(checks.keys(41)), min_changed=10)
+
+
+def test_robot_mounted_camera_sees_the_observation_error(lever):
+    """On the robot's base, which the episode places by the observed handle, the camera sees the
+    lever at the same place in the view when object and observation move together, and off it
+    when only the observation does; the world-fixed camera the other way round."""
+    robot = checks.compile_env(LeverEnv(camera_mount="robot"))
+    state = lever.reset(checks.keys(70))
+
+    def observed_off(s, delta):
+        return s.replace(info={**s.info, "target_obs": s.info["target_obs"] + jnp.asarray(delta, jnp.float32)})
+
+    def changed(c, a, b):
+        return (np.abs(np.asarray(c.image(a)) - np.asarray(c.image(b))) > 0.01).reshape(checks.BATCH, -1).sum(-1)
+
+    move = np.array([0.02, 0.0, 0.0])   # the object, its observation and the robot's start together
+    both = observed_off(checks.gripper_at(checks.shift_object(lever, state, move), state.data.qpos[:, 0:3] + move), move)
+    assert np.all(changed(robot, state, both) == 0) and np.all(changed(lever, state, both) >= 10)
+    seen_off = observed_off(state, [0.0, 0.01, 0.0])   # the same scene, observed 1 cm off across the track
+    assert np.all(changed(robot, state, seen_off) >= 5) and np.all(changed(lever, state, seen_off) == 0)
+    # the lever is in the robot's view, where the observed handle would be with no error
+    rc, _ = jax.vmap(lambda d, p: camera.project(robot.env.camera, d, p))(
+        robot.kinematic(state), state.info["target_true"])
+    assert np.all((np.asarray(rc) > 8) & (np.asarray(rc) < 56)), rc
+    with pytest.raises(ValueError, match="camera_mount"):
+        LeverEnv(camera_mount="wrist")
+    with pytest.raises(ValueError, match="peg has none to move"):
+        TrainConfig(env="peg", camera_mount="robot")
+    assert TrainConfig(env="lever", camera_mount="robot").env_overrides()["camera_mount"] == "robot"
 
 
 def test_no_leakage(lever):

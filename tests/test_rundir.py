@@ -136,6 +136,10 @@ def test_bad_files_and_directories_are_one_line(tmp_path, capsys):
     assert f"sweep spec '{spec}'" in _cli_error(sweep.main, [str(spec), "--out", str(tmp_path / "s")], capsys)
     assert "--set noise: '[1' is not a YAML value" in _cli_error(
         sweep.main, [str(ROOT / "configs/sweeps/tiny.yaml"), "--set", "noise=[1"], capsys)
+    # a key that only the lever takes, set on a spec that also runs the peg
+    err = _cli_error(sweep.main, [str(ROOT / "configs/sweeps/sensor_gain.yaml"), "--set", "camera_mount=robot",
+                                  "--only", "env=lever", "--out", str(tmp_path / "g")], capsys)
+    assert "peg has none to move" in err and "--set applies to every run of the spec" in err
     a_file = tmp_path / "file"
     a_file.write_text("")
     assert f"output directory '{a_file}' is a file" in _cli_error(train.main, ["--out", str(a_file)], capsys)

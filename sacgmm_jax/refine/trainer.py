@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.base import PHYSICS, REWARDS, MjxEnv, State, select
+from envs.lever import CAMERA_MOUNTS
 from sacgmm_jax.refine import adapt, agents, demo_file
 from sacgmm_jax.rl import replay, sac
 from sacgmm_jax.refine import skill_fit as skill_lib
@@ -82,6 +83,7 @@ class TrainConfig:
     episode_steps: int = 300
     image_size: int = 64
     camera_fovy: float = 0.0       # lever / door: the sensor camera's vertical field of view (deg); 0: the MJCF's
+    camera_mount: str = "world"    # lever: its depth camera fixed in the world, or "robot": on the robot's base
     physics: str = "jax"           # MJX implementation: "jax" | "warp" (NVIDIA GPUs; BENCHMARKS.md, "Warp")
     # The fraction of the episode left in the SAC state, and the time limit treated as terminal
     # (Pardo et al., 2018): without a clock the critic values a state by whether it would *ever*
@@ -126,6 +128,11 @@ class TrainConfig:
             raise ValueError(f"camera_fovy must be in [0, 180) degrees (0: the MJCF's), got {self.camera_fovy}")
         if self.physics not in PHYSICS:
             raise ValueError(f"unknown physics {self.physics!r}; valid: {list(PHYSICS)}")
+        if self.camera_mount not in CAMERA_MOUNTS:
+            raise ValueError(f"unknown camera_mount {self.camera_mount!r}; valid: {list(CAMERA_MOUNTS)}")
+        if self.camera_mount != "world" and self.env != "lever":
+            raise ValueError(f"camera_mount sets the lever's depth camera; {self.env} has none to move "
+                             f"(got {self.camera_mount!r})")
         if self.camera_fovy and self.env == "peg":
             raise ValueError(f"camera_fovy sets the lever's and door's camera; peg has none (got {self.camera_fovy})")
         if self.buffer_capacity < self.num_envs:
@@ -151,6 +158,7 @@ class TrainConfig:
         return {"target_noise": self.noise, "sensor": self.sensor, "reward": self.reward,
                 "episode_steps": self.episode_steps, "image_size": self.image_size,
                 **({"camera_fovy": self.camera_fovy} if self.camera_fovy else {}),
+                **({"camera_mount": self.camera_mount} if self.camera_mount != "world" else {}),
                 **({"physics": self.physics} if self.physics != "jax" else {})}
 
 
