@@ -118,6 +118,7 @@ class State:
 
 
 REWARDS = ("sparse", "dense")
+CAMERA_MOUNTS = ("world", "robot")   # the lever's depth camera: fixed in the world, or on the robot's base
 PHYSICS = ("jax", "warp")
 
 

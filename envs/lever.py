@@ -31,11 +31,10 @@ import numpy as np
 from mujoco import mjx
 
 from envs import camera
-from envs.base import State
+from envs.base import CAMERA_MOUNTS, State
 from envs.handle_task import HandleTaskConfig, HandleTaskEnv
 
 LIGHT_ON = (1.0, 0.9, 0.2, 1.0)
-CAMERA_MOUNTS = ("world", "robot")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,8 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.base import PHYSICS, REWARDS, MjxEnv, State, select
-from envs.lever import CAMERA_MOUNTS
+from envs.base import CAMERA_MOUNTS, PHYSICS, REWARDS, MjxEnv, State, select
 from sacgmm_jax.refine import adapt, agents, demo_file
 from sacgmm_jax.rl import replay, sac
 from sacgmm_jax.refine import skill_fit as skill_lib
