@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             if not overrides:
                 raise
+            sweep_spec.SweepSpec.load(args.spec)   # the spec's own error, if it has one
             raise ValueError(f"{e} (--set applies to every run of the spec, also those --only leaves out: "
                              "put a key that only some runs take in a spec of those runs)") from None
         if args.compile_cache:

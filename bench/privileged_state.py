@@ -45,7 +45,10 @@ def main():
     if len(blur) not in (1, 3) or min(blur) < 0:
         p.error(f"--error-noise: {args.error_noise!r} must be one or three stds >= 0")
     blur = jnp.broadcast_to(jnp.asarray(blur, jnp.float32), (3,))
-    seeds = [int(v) for v in args.seed.split(",")]
+    try:
+        seeds = [int(v) for v in args.seed.split(",")]
+    except ValueError:
+        p.error(f"--seed: {args.seed!r} is not a seed or seeds as 0,1,2")
     sets = [a for kv in args.set for a in ("--set", kv)]
     cfg, _ = train.parse(["--env", args.env, "--steps", args.steps, "--seed", str(seeds[0]), "--no-sensor"] + sets)
     sensor_obs = agents.sac_obs
