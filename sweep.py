@@ -34,7 +34,7 @@ def _parser():
                    help="another sweep's output directory (repeatable): its finished runs with the same "
                         "config are copied in instead of run again (Table I's runs are in Table II's)")
     p.add_argument("--overwrite", action="store_true",
-                   help="delete the sweep's outputs in --out (spec.yaml, cells/, table.md, curves.png, timing.json) and start again; "
+                   help="delete the sweep's outputs in --out (spec.yaml, cells/, table.md, curves.png, curves_episodes.png, timing.json) and start again; "
                         "without it a sweep resumes, skipping its finished runs")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",

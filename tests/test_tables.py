@@ -1,5 +1,6 @@
-"""The tables' statistics: the sample std over seeds and the paired difference to the GMM."""
+"""The tables' statistics (the sample std over seeds, the paired difference to the GMM) and the curves' episode axis."""
 import numpy as np
+import pytest
 
 from sacgmm_jax.experiment import tables
 
@@ -30,3 +31,22 @@ def test_the_selected_view_scores_each_run_by_its_best_evaluated_policy():
     assert [r["summary"]["final"]["success"] for r in view] == [0.9, 0.9]   # older left out, the GMM as it is
     assert tables._stats(view[:1]) == "90 ± -% (n=1), vs GMM +0 ± -"
     assert tables._stats([learned]) == "10 ± -% (n=1), vs GMM -80 ± -"    # the last policy's, unchanged
+
+
+def test_each_evaluation_is_placed_at_the_training_episodes_ended_by_then(tmp_path):
+    records = [{"kind": "baseline", "decisions": 0},
+               {"kind": "eval", "decisions": 0, "success": 0.1},          # before any training record
+               {"kind": "train", "decisions": 256, "episodes": 6},
+               {"kind": "train", "decisions": 512, "episodes": 11},
+               {"kind": "eval", "decisions": 512, "success": 0.5},
+               {"kind": "train", "decisions": 768, "episodes": 67},
+               {"kind": "eval", "decisions": 1000, "success": 0.9}]
+    assert tables.episodes_at_evals(records) == [0, 11, 67]
+    runs = [{"cfg": None, "summary": {"final": {"success": 0.9}}, "curve": [(0, 0.1), (512, 0.5), (1000, 0.9)],
+             "curve_episodes": [0, 11, 67]}]
+    path = tmp_path / "curves_episodes.png"
+    tables.plot_curves(runs, path, lambda c: "Door Opening, RGB on", lambda c: "SAC-GMM", "t", "episodes",
+                       lambda panel: [tables.PAPER_DOOR_CURVE])
+    assert path.stat().st_size > 0
+    with pytest.raises(ValueError, match="against must be 'decisions' or 'episodes', got 'steps'"):
+        tables.plot_curves(runs, path, lambda c: "p", lambda c: "l", "t", "steps")

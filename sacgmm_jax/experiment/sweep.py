@@ -10,7 +10,7 @@ Under out_dir:
   spec.yaml                          the spec as run
   cells/<cell>/<run>/                config.yaml, metrics.jsonl, summary.json, as train.py writes
   cells/<cell>/summary.json          the cell's runs and their final success rates
-  table.md, curves.png               tables.py
+  table.md, curves.png               tables.py (curves_episodes.png for the `curve` layout)
   timing.json                        each call's wall time and its cells' build and run times, summed
 A run is done once its summary.json exists; running the spec again into the same out_dir skips
 done runs, so an interrupted sweep resumes where it stopped (the interrupted group restarts).
@@ -40,7 +40,7 @@ from sacgmm_jax.refine import settings as settings_lib, trainer
 
 
 # What a sweep writes into its output directory (rundir.claim protects them).
-OUTPUTS = ("spec.yaml", "cells", "table.md", "curves.png", "timing.json")
+OUTPUTS = ("spec.yaml", "cells", "table.md", "curves.png", "curves_episodes.png", "timing.json")
 
 
 def _run_dir(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> Path:

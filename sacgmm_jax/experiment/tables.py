@@ -1,7 +1,8 @@
 """A finished sweep as the paper's tables (ours beside the paper's numbers) and learning curves.
 
 Reads the runs' summary.json and metrics.jsonl under out_dir/cells/ and writes out_dir/table.md
-and out_dir/curves.png. Success is the final evaluation's (final_eval_episodes trials per run) of
+and out_dir/curves.png (for the `curve` layout also curves_episodes.png, against the training
+episodes ended, beside the paper's real-robot point). Success is the final evaluation's (final_eval_episodes trials per run) of
 each run's last policy, and in a second table of its best-evaluated policy (`selected_view`),
 as mean +- sample std (ddof 1) over the runs of an entry (the seeds), with the mean paired
 difference to the base GMM on the same episodes (+- its sample std over seeds). Layouts (a spec's `table`):
@@ -43,6 +44,7 @@ PAPER_TABLE3 = {("sac", "dense"): ("60K", {"peg": 60, "lever": 30}),
                 ("sacgmm", "sparse"): ("20K", {"peg": 86, "lever": 81})}
 # Real-robot door (Sec. IV-C): GMM 10%, SAC-GMM 90% after ~100 episodes; SAC and Res-GMM unnumbered.
 PAPER_DOOR = {("gmm", "door"): 10, ("sacgmm", "door"): 90}
+PAPER_DOOR_CURVE = (100, 0.9, "paper SAC-GMM, real robot (~100 episodes)")   # (episodes, success, label)
 
 NOTES = {
     "table1": "Note: the paper's Table I numbers are its Table II's *no-noise*, with-sensor columns "
@@ -52,8 +54,18 @@ NOTES = {
 }
 
 
+def episodes_at_evals(records: list[dict]) -> list[int]:
+    """The training episodes ended (summed over the envs) by each evaluation of a run's
+    metrics.jsonl records: the `episodes` of its last train record at or before the evaluation's
+    decision count, 0 before the first."""
+    train = [(x["decisions"], x["episodes"]) for x in records if x["kind"] == "train" and "episodes" in x]
+    return [max(((d, e) for d, e in train if d <= x["decisions"]), default=(0, 0))[1]
+            for x in records if x["kind"] == "eval"]
+
+
 def load(out: Path, cells) -> list[dict]:
-    """One dict per finished run: cfg fields, summary, and its eval curve [(decisions, success)]."""
+    """One dict per finished run: cfg fields, summary, its eval curve [(decisions, success)] and
+    the training episodes ended by each of those evaluations."""
     runs = []
     for cell in cells:
         for r in cell.runs:
@@ -63,7 +75,8 @@ def load(out: Path, cells) -> list[dict]:
             summary = json.loads((d / "summary.json").read_text())
             records = [json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
             curve = [(x["decisions"], x["success"]) for x in records if x["kind"] == "eval"]
-            runs.append({"cell": cell.name, "run": r.name, "cfg": r.cfg, "summary": summary, "curve": curve})
+            runs.append({"cell": cell.name, "run": r.name, "cfg": r.cfg, "summary": summary, "curve": curve,
+                         "curve_episodes": episodes_at_evals(records)})
     return runs
 
 
@@ -217,9 +230,14 @@ def _run_list(runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Callable, title: str) -> None:
-    """Evaluation success against interactions: mean and +-std band over the runs of each line;
-    models without learning (GMM) as a dashed level at their final success."""
+def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Callable, title: str,
+                against: str = "decisions", marks: Callable = lambda panel: []) -> None:
+    """Evaluation success against interactions (`against` "decisions") or against the training
+    episodes ended by then ("episodes": each evaluation at the mean over the line's runs, log
+    scale): mean and +-std band over the runs of each line; models without learning (GMM) as a
+    dashed level at their final success; `marks(panel)`: [(x, y, label)] points to draw."""
+    if against not in ("decisions", "episodes"):
+        raise ValueError(f"against must be 'decisions' or 'episodes', got {against!r}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -244,17 +262,25 @@ def plot_curves(runs: list[dict], path: Path, panel_of: Callable, line_of: Calla
                 continue
             xs = sorted({d for r in rs for d, _ in r["curve"]})
             ys = np.full((len(rs), len(xs)), np.nan)
+            eps = np.full((len(rs), len(xs)), np.nan)
             for i, r in enumerate(rs):
-                for d, s in r["curve"]:
+                for j, (d, s) in enumerate(r["curve"]):
                     ys[i, xs.index(d)] = s
+                    if against == "episodes":
+                        eps[i, xs.index(d)] = r["curve_episodes"][j]
             mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
-            ax.plot(xs, mean, marker=".", color=color, label=f"{label} (n={len(rs)})")
-            ax.fill_between(xs, mean - std, mean + std, color=color, alpha=0.2)
+            at = xs if against == "decisions" else np.maximum(np.nanmean(eps, axis=0), 1)  # 1: log scale
+            ax.plot(at, mean, marker=".", color=color, label=f"{label} (n={len(rs)})")
+            ax.fill_between(at, mean - std, mean + std, color=color, alpha=0.2)
+        for x, y, label in marks(panel):
+            ax.plot([x], [y], marker="*", ms=10, ls="", color="k", zorder=5, label=label)
         ax.set_title(panel, fontsize=9)
-        ax.set_xlabel("interactions (decisions)")
+        if against == "episodes":
+            ax.set_xscale("log")
+        ax.set_xlabel("interactions (decisions)" if against == "decisions" else "training episodes ended (all envs)")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, **({} if against == "decisions" else {"loc": "lower right", "framealpha": 0.6}))
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     axes[0][0].set_ylabel("eval success rate")
@@ -289,9 +315,13 @@ def write(spec, cells, out: Path) -> str:
         *([NOTES[spec.table]] if spec.table in NOTES else []),
         *selected,
         "![learning curves](curves.png)",
+        *(["![learning curves against training episodes](curves_episodes.png)"] if spec.table == "curve" else []),
         "## Runs",
         _run_list(runs),
     ]) + "\n"
     (out / "table.md").write_text(md)
     plot_curves(runs, out / "curves.png", panel_of, line_of, f"sweep {spec.name}")
+    if spec.table == "curve":
+        plot_curves(runs, out / "curves_episodes.png", panel_of, line_of, f"sweep {spec.name}", "episodes",
+                    lambda panel: [PAPER_DOOR_CURVE] if panel.startswith(ENVS["door"]) and not panel.endswith("off") else [])
     return md
