@@ -238,6 +238,54 @@ def test_state_prediction_teaches_the_latent_where_the_blob_is():
         sac.SacHparams.from_config(config, state_prediction=-1.0)
 
 
+def test_error_prediction_trains_the_encoder_alone_and_the_latent_learns_the_label():
+    """`error_prediction` > 0: a linear head learns each transition's label (here the blob's
+    centre; the state is noise that does not tell it) from the latent, and the label reaches the
+    encoder only: one update on two batches that differ in their labels alone leaves the same
+    actor and critic and moves the encoder differently. The policy cannot be handed a label."""
+    spec = {"state": jax.ShapeDtypeStruct((2,), jnp.float32), "image": jax.ShapeDtypeStruct((1, 16, 16), jnp.float32)}
+    config = sac.SacConfig(hidden=(32, 32), batch_size=64, encoder_features=(8, 16, 16), error_prediction=1.0,
+                           **{**PAPER_SAC, "latent_dim": 8})
+    n = 64
+    centres = jax.random.uniform(jax.random.key(2), (n, 2), minval=-0.6, maxval=0.6)
+    grid = jnp.linspace(-1, 1, 16)
+    blob = jnp.exp(-((grid[None, :, None] - centres[:, 0, None, None]) ** 2
+                     + (grid[None, None, :] - centres[:, 1, None, None]) ** 2) / 0.02)
+    batch = random_transitions(jax.random.key(1), n, spec, 2)
+    batch = batch.replace(obs={**batch.obs, "image": blob[:, None]}, label=centres)
+    state = sac.init(jax.random.key(0), config, spec, 2, sac.SacHparams.from_config(config, ae_lr=3e-3), label_dim=2)
+    assert set(state.params) == {"actor", "critic", "encoder", "decoder", "state_head", "error_head"}
+    step = jax.jit(sac.update)
+
+    a, _ = step(state, batch, jax.random.key(7))
+    b, _ = step(state, batch.replace(label=-centres), jax.random.key(7))
+    same = lambda k: jax.tree.all(jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)), a.params[k], b.params[k]))
+    assert same("actor") and same("critic") and same("decoder") and not same("encoder") and not same("error_head")
+
+    losses = []
+    for i in range(150):
+        state, m = step(state, batch, jax.random.key(i))
+        losses.append(float(m["error_prediction_loss"]))
+    assert losses[-1] < 0.1 * losses[0] and losses[-1] < 0.02, losses[::25]  # centres' variance is 0.12
+
+    with pytest.raises(ValueError, match="keys"):   # the label is no input of the policy
+        sac.act(state, {"state": jnp.zeros(2), "image": jnp.zeros((1, 16, 16)), "label": jnp.zeros(2)},
+                jax.random.key(0))
+    with pytest.raises(ValueError, match=r"batch.label must end in \(2,\)"):
+        step(state, batch.replace(label=None), jax.random.key(0))
+    with pytest.raises(ValueError, match="label_dim > 0 exactly when error_prediction > 0"):
+        sac.init(jax.random.key(0), config, spec, 2)
+    with pytest.raises(ValueError, match="label_dim > 0 exactly when error_prediction > 0"):
+        sac.init(jax.random.key(0), dataclasses.replace(config, error_prediction=0.0), spec, 2, label_dim=2)
+    with pytest.raises(ValueError, match="has no image"):
+        sac.init(jax.random.key(0), config, {"state": spec["state"]}, 2, label_dim=2)
+    with pytest.raises(ValueError, match="error_prediction must be a finite weight"):
+        sac.SacConfig(error_prediction=-1.0)
+    # Without an image the weight is ignored: the plain agent, no head, no label.
+    plain = sac.init(jax.random.key(0), config, {"state": spec["state"]}, 2)
+    assert set(plain.params) == {"actor", "critic"} and plain.label_dim == 0
+
+
 def test_observe_keeps_running_mean_and_variance():
     agent = sac.init(jax.random.key(0), dataclasses.replace(SMALL, normalize_state=True), STATE_SPEC, 2)
     assert sac.state_scale(sac.init(jax.random.key(0), SMALL, STATE_SPEC, 2)) is None

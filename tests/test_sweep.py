@@ -110,7 +110,8 @@ def test_spec_splits_vmapped_and_compiled_axes(point):
 
 def test_every_paper_spec_expands():
     for name, n_cells, n_runs in [("table1", 8, 40), ("table2", 14, 140), ("table3", 4, 20),
-                                  ("door", 7, 35), ("lever_depth", 1, 5), ("tiny", 2, 8)]:
+                                  ("door", 7, 35), ("lever_depth", 1, 5), ("lever_depth_label", 1, 5),
+                                  ("tiny", 2, 8)]:
         cells = sweep_spec.expand(sweep_spec.SweepSpec.load(ROOT / "configs" / "sweeps" / f"{name}.yaml"))
         assert (len(cells), sum(len(c.runs) for c in cells)) == (n_cells, n_runs), name
 

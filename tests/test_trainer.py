@@ -213,6 +213,38 @@ def test_restoring_a_checkpoint_of_another_structure_names_the_problem(tmp_path)
         checkpoint.restore_latest(mngr, {"a": np.ones(2), "b": np.zeros(3), "c": np.zeros(1)})
 
 
+def test_the_error_label_rides_beside_the_transition_and_only_with_an_image(skill):
+    """`sac.error_prediction` > 0: each stored transition carries the observed target's error
+    (cm) of its episode, outside the obs the policy acts on; without an image the weight changes
+    nothing (no latent to teach), bit for bit."""
+    import dataclasses
+
+    from point_env import PointEnv
+
+    def program(sensor, weight):
+        cfg = tiny_cfg("point", "sacgmm", sensor=sensor, noise=0.02, num_envs=4, chunk_iterations=2,
+                       sac=dataclasses.replace(TINY_SAC, error_prediction=weight))
+        return trainer.build(cfg, PointEnv(**cfg.env_overrides()), skill)
+
+    labelled = program(True, 1.0)
+    ts0 = labelled.init(jax.random.key(0))
+    ts, metrics = labelled.chunk(ts0, True)
+    assert set(ts.obs) == {"state", "image"}
+    b, env0 = jax.device_get((ts.buffer.data, ts0.env))
+    error = 100.0 * (env0.info["target_obs"] - env0.info["target_true"])
+    np.testing.assert_allclose(b.label[:4], error, rtol=1e-6)   # the first iteration's 4 rows
+    assert np.abs(error).max() > 0.5   # 2 cm noise, in cm
+    assert np.isfinite(float(metrics["error_prediction_loss"]))
+
+    params = []
+    for weight in (0.0, 1.0):
+        plain = program(False, weight)
+        ts = plain.chunk(plain.init(jax.random.key(0)), True)[0]
+        assert ts.buffer.data.label is None
+        params.append(jax.device_get(ts.agent.params))
+    assert jax.tree.all(jax.tree.map(np.array_equal, *params))
+
+
 @pytest.mark.parametrize("time_aware", [False, True])
 def test_time_aware_state_and_time_limit_terminal(skill, time_aware):
     """With time_aware the SAC state ends with the fraction of the episode left and a time-limit

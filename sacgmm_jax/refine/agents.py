@@ -67,6 +67,17 @@ def sac_obs(env: MjxEnv, state: State, with_image: bool, time_aware: bool = Fals
     return obs
 
 
+ERROR_LABEL_DIM = 3
+
+
+def target_error(state: State) -> jax.Array:
+    """(3,) the observed target's error, observed - true (cm, so that 1 cm of noise is a label of
+    order 1): what only a simulator knows, the label of `SacConfig.error_prediction`. It teaches
+    the image latent to show the error; the actor and critic never see it (trainer.py stores it
+    beside the transition, outside the obs)."""
+    return 100.0 * (state.info["target_obs"] - state.info["target_true"])
+
+
 def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, state: State,
              action: jax.Array, scales=None, base: bool | jax.Array = False) -> tuple[State, dict[str, jax.Array]]:
     """Run one decision of one env. action: (spec.action_dim,) in [-1, 1] (ignored by gmm).

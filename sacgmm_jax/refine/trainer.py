@@ -213,6 +213,7 @@ class Setup:
     base_cond: gmr.Conditional
     with_image: bool
     cpu_unroll: bool   # unroll the scans that hold a strided-conv encoder (XLA:CPU runs them slowly in a loop)
+    label_dim: int     # the target-error label stored per transition (`sac.error_prediction`), 0 = none
 
 
 def make_setup(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Setup:
@@ -222,7 +223,9 @@ def make_setup(cfg: TrainConfig, env: MjxEnv, skill: skill_lib.Skill) -> Setup:
     # XLA:CPU runs convolutions inside a scan slowly (BENCHMARKS.md, "Convolutions inside a scan
     # on the CPU"); the default patch encoder is matrix products only.
     cpu_unroll = with_image and not cfg.sac.encoder_patches and jax.default_backend() == "cpu"
-    return Setup(cfg, env, spec, skill, skill_lib.condition(skill.gmm), with_image, cpu_unroll)
+    # without an image there is no latent to teach: the label is not stored, the run is the plain one
+    label_dim = agents.ERROR_LABEL_DIM if with_image and spec.learns and cfg.sac.error_prediction > 0 else 0
+    return Setup(cfg, env, spec, skill, skill_lib.condition(skill.gmm), with_image, cpu_unroll, label_dim)
 
 
 def _reset(env: MjxEnv, key: jax.Array, settings: RunSettings | None) -> State:
@@ -236,6 +239,11 @@ def _reset_done(env: MjxEnv, state: State, done: jax.Array, key: jax.Array, sett
 def observe(su: Setup, s: State) -> dict:
     """What SAC sees of one env state."""
     return agents.sac_obs(su.env, s, su.with_image, su.cfg.time_aware)
+
+
+def label(su: Setup, env_state: State) -> jax.Array | None:
+    """The transitions' labels (num_envs, L) for a batched env state, or None without them."""
+    return jax.vmap(agents.target_error)(env_state) if su.label_dim else None
 
 
 def obs_spec(su: Setup) -> dict:
@@ -273,8 +281,8 @@ def init(su: Setup, key, settings: RunSettings | None = None) -> TrainState:
     obs = jax.vmap(lambda s: observe(su, s))(env_state)
     spec_obs = obs_spec(su)
     agent_state = sac.init(k_agent, cfg.sac, spec_obs, max(spec.action_dim, 1),
-                           None if settings is None else settings.hparams)
-    buffer = replay.init(cfg.buffer_rows, replay.transition_spec(spec_obs, max(spec.action_dim, 1)))
+                           None if settings is None else settings.hparams, su.label_dim)
+    buffer = replay.init(cfg.buffer_rows, replay.transition_spec(spec_obs, max(spec.action_dim, 1), su.label_dim))
     zero = jnp.zeros((), jnp.int32)
     return TrainState(env_state, obs, agent_state, buffer, k_run, zero, zero, zero, zero, settings,
                       policy_of(agent_state), jnp.full((), -1.0, jnp.float32), zero)
@@ -322,7 +330,7 @@ def iteration(su: Setup, ts: TrainState, learn: bool):
     done = env_state.done
     transition = replay.Transition(
         obs=ts.obs, action=action, reward=cfg.reward_scale * info["reward"], next_obs=next_obs,
-        terminated=terminal(su, env_state), truncated=env_state.truncated,
+        terminated=terminal(su, env_state), truncated=env_state.truncated, label=label(su, ts.env),
     )
     buffer = replay.add(ts.buffer, transition)
     env_state = jax.vmap(lambda s, d, k: _reset_done(env, s, d, k, ts.settings))(
@@ -401,7 +409,7 @@ def add_demos(su: Setup, ts: TrainState, key: jax.Array) -> TrainState:
         s2, info = step_all(su, s, a, ts.settings)
         t = replay.Transition(obs=obs, action=a, reward=cfg.reward_scale * info["reward"],
                               next_obs=jax.vmap(obs_of)(s2), terminated=terminal(su, s2),
-                              truncated=s2.truncated)
+                              truncated=s2.truncated, label=label(su, s))
         return (s2, done | s2.done), (t, ~done)
 
     init = (env_state, jnp.zeros(cfg.demo_episodes, bool))

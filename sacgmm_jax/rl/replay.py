@@ -22,6 +22,8 @@ class Transition:
     obs, next_obs: dict {"state": (S,), optional "image": (C, H, W)}.
     action: (A,); reward, terminated, truncated: ().
     terminated stops bootstrapping; truncated (time limit) only marks an episode boundary.
+    label: optional (L,), a training target for the image latent only (`SacConfig.error_prediction`):
+    kept out of obs, so that nothing which acts can read it.
     """
 
     obs: dict[str, jax.Array]
@@ -30,6 +32,7 @@ class Transition:
     next_obs: dict[str, jax.Array]
     terminated: jax.Array
     truncated: jax.Array
+    label: jax.Array | None = None
 
 
 @struct.dataclass
@@ -46,10 +49,13 @@ class ReplayBuffer:
         return jax.tree.leaves(self.data)[0].shape[0]
 
 
-def transition_spec(obs_spec: dict[str, Any], action_dim: int) -> Transition:
-    """Per-transition ShapeDtypeStructs for `init`: images as uint8, the rest float32 / bool."""
+def transition_spec(obs_spec: dict[str, Any], action_dim: int, label_dim: int = 0) -> Transition:
+    """Per-transition ShapeDtypeStructs for `init`: images as uint8, the rest float32 / bool; a
+    float32 (label_dim,) label with label_dim > 0."""
     if "state" not in obs_spec:
         raise ValueError(f"obs_spec needs a 'state' entry, got keys {sorted(obs_spec)}")
+    if int(label_dim) < 0:
+        raise ValueError(f"label_dim must be >= 0, got {label_dim}")
     obs = {
         k: jax.ShapeDtypeStruct(tuple(v.shape), jnp.uint8 if k == "image" else jnp.float32)
         for k, v in obs_spec.items()
@@ -63,6 +69,7 @@ def transition_spec(obs_spec: dict[str, Any], action_dim: int) -> Transition:
         next_obs=dict(obs),
         terminated=flag,
         truncated=flag,
+        label=jax.ShapeDtypeStruct((int(label_dim),), jnp.float32) if label_dim else None,
     )
 
 

@@ -9,7 +9,8 @@ Who trains what, per gradient step (`update`):
   * actor loss   -> actor, on *detached* encoder features;
   * alpha loss   -> log_alpha, towards the target entropy (default -action_dim);
   * reconstruction loss (+ lambda_z ||z||^2, + decoder weight decay, + state_prediction x the
-    state-prediction loss) -> encoder, decoder and the linear state head (autoencoder learning rate);
+    state-prediction loss, + error_prediction x the label-prediction loss) -> encoder, decoder and
+    the linear state and label heads (autoencoder learning rate);
   * target critic and its own encoder copy follow by Polyak averaging with rate tau.
 
 Sizes are static (`SacConfig`); the numbers one sweeps over (learning rates, gamma, tau,
@@ -19,6 +20,7 @@ lambda_z, decoder weight decay, initial alpha) are arrays in `SacHparams`, which
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, NamedTuple
 
 import jax
@@ -81,6 +83,12 @@ class SacConfig:
     # pushed to locate the object, which the reconstruction alone barely does (BENCHMARKS.md,
     # "What the lever's latent holds"). Uses only what the agent observes.
     state_prediction: float = 0.0
+    # Beyond the paper (0 = its autoencoder), and simulation-only: weight of a loss that predicts
+    # each transition's label (`replay.Transition.label`, e.g. the target's observation error that
+    # a simulator knows) from the image latent by its own linear head. The label trains the
+    # encoder alone: actor and critic never read it, so the policy still acts on what it
+    # observes. Static (it decides whether the buffer holds labels); `init` needs `label_dim`.
+    error_prediction: float = 0.0
 
     def __post_init__(self):
         activation(self.activation)
@@ -94,6 +102,8 @@ class SacConfig:
         if not self.log_std_min < self.log_std_max:
             raise ValueError(f"need log_std_min < log_std_max, got {self.log_std_min}, {self.log_std_max}")
         _check_hparam_values({k: getattr(self, k) for k in HPARAM_NAMES})
+        if not (math.isfinite(self.error_prediction) and self.error_prediction >= 0):
+            raise ValueError(f"error_prediction must be a finite weight >= 0, got {self.error_prediction}")
 
 
 def _check_hparam_values(values: dict[str, Any]) -> None:
@@ -145,10 +155,10 @@ class SacHparams:
 class SacState:
     """Everything one agent needs.
 
-    params:        {"actor", "critic"[, "encoder", "decoder", "state_head"]}
+    params:        {"actor", "critic"[, "encoder", "decoder", "state_head"[, "error_head"]]}
     target_params: {"critic"[, "encoder"]}
     opt_state:     Adam moments: {"actor", "critic" (critic + encoder), "alpha"[, "ae" (encoder, decoder,
-                   state head)]}
+                   state head[, error head])]}
     log_alpha:     () temperature, log scale.
     step:          () int32 gradient steps taken.
     state_stats:   running (count (), mean (S,), sum of squared deviations (S,)) of the state
@@ -167,6 +177,7 @@ class SacState:
     action_dim: int = struct.field(pytree_node=False)
     state_dim: int = struct.field(pytree_node=False)
     image_shape: tuple[int, int, int] | None = struct.field(pytree_node=False)
+    label_dim: int = struct.field(pytree_node=False, default=0)   # L of the labels the error head predicts
 
     @property
     def target_entropy(self) -> float:
@@ -180,11 +191,12 @@ class Networks(NamedTuple):
     encoder: Encoder | None
     decoder: Decoder | None
     state_head: nn.Dense | None   # latent -> standardised state (`SacConfig.state_prediction`)
+    error_head: nn.Dense | None = None   # latent -> label (`SacConfig.error_prediction`)
 
 
 def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, int, int] | None,
-                  state_dim: int) -> Networks:
-    """The flax modules for these sizes (no parameters)."""
+                  state_dim: int, label_dim: int = 0) -> Networks:
+    """The flax modules for these sizes (no parameters); an error head with label_dim > 0."""
     actor = GaussianActor(action_dim, config.hidden, config.activation, config.log_std_min, config.log_std_max)
     critic = TwinCritic(config.hidden, config.activation, layer_norm=config.critic_layer_norm)
     if image_shape is None:
@@ -192,11 +204,12 @@ def make_networks(config: SacConfig, action_dim: int, image_shape: tuple[int, in
     encoder = Encoder(config.latent_dim, config.encoder_features, config.encoder_patches,
                       spatial_softmax=config.spatial_softmax)
     decoder = Decoder(image_shape, config.encoder_features, config.encoder_patches)
-    return Networks(actor, critic, encoder, decoder, nn.Dense(state_dim))
+    return Networks(actor, critic, encoder, decoder, nn.Dense(state_dim),
+                    nn.Dense(label_dim) if label_dim else None)
 
 
 def _nets(state: SacState) -> Networks:
-    return make_networks(state.config, state.action_dim, state.image_shape, state.state_dim)
+    return make_networks(state.config, state.action_dim, state.image_shape, state.state_dim, state.label_dim)
 
 
 def check_obs_spec(obs_spec: dict[str, Any], n_conv: int, patches: tuple[int, ...] = ()
@@ -230,14 +243,23 @@ def init(
     obs_spec: dict[str, Any],
     action_dim: int,
     hparams: SacHparams | None = None,
+    label_dim: int = 0,
 ) -> SacState:
-    """Fresh agent. obs_spec: {"state": shape-(S,) spec[, "image": (C, H, W)]}; actions in [-1, 1]^action_dim."""
+    """Fresh agent. obs_spec: {"state": shape-(S,) spec[, "image": (C, H, W)]}; actions in [-1, 1]^action_dim.
+    label_dim: L of the batches' labels (`replay.Transition.label`) that `config.error_prediction`
+    > 0 trains the image latent to predict: > 0 exactly when that weight is, with an image (without
+    one there is no latent to teach, and the weight is ignored)."""
     if int(action_dim) < 1:
         raise ValueError(f"action_dim must be >= 1, got {action_dim}")
-    action_dim = int(action_dim)
+    action_dim, label_dim = int(action_dim), int(label_dim)
     state_dim, image_shape = check_obs_spec(obs_spec, len(config.encoder_features), config.encoder_patches)
+    if label_dim and image_shape is None:
+        raise ValueError(f"labels (label_dim {label_dim}) train the image latent; this agent has no image")
+    if label_dim < 0 or (image_shape and (label_dim > 0) != (config.error_prediction > 0)):
+        raise ValueError(f"an image agent needs label_dim > 0 exactly when error_prediction > 0, got "
+                         f"label_dim {label_dim} with error_prediction {config.error_prediction}")
     hparams = SacHparams.from_config(config) if hparams is None else hparams
-    nets = make_networks(config, action_dim, image_shape, state_dim)
+    nets = make_networks(config, action_dim, image_shape, state_dim, label_dim)
     k_actor, k_critic, k_enc, k_dec = jax.random.split(key, 4)
     feat_dim = state_dim + (config.latent_dim if image_shape else 0)
     params = {
@@ -249,6 +271,8 @@ def init(
         params["decoder"] = nets.decoder.init(k_dec, jnp.zeros((config.latent_dim,)))
         # its own key from k_dec, so the other networks start as they did before the head existed
         params["state_head"] = nets.state_head.init(jax.random.fold_in(k_dec, 1), jnp.zeros((config.latent_dim,)))
+    if label_dim:
+        params["error_head"] = nets.error_head.init(jax.random.fold_in(k_dec, 2), jnp.zeros((config.latent_dim,)))
     target_keys = ("critic", "encoder") if image_shape else ("critic",)
     log_alpha = jnp.log(hparams.init_alpha)
     adam = optax.scale_by_adam()
@@ -258,7 +282,7 @@ def init(
         "alpha": adam.init(log_alpha),
     }
     if image_shape:
-        opt_state["ae"] = adam.init({k: params[k] for k in AE_KEYS})
+        opt_state["ae"] = adam.init(_ae_params(params))
     return SacState(
         params=params,
         target_params={k: params[k] for k in target_keys},
@@ -271,10 +295,15 @@ def init(
         action_dim=action_dim,
         state_dim=state_dim,
         image_shape=image_shape,
+        label_dim=label_dim,
     )
 
 
-AE_KEYS = ("encoder", "decoder", "state_head")   # what the autoencoder loss trains
+AE_KEYS = ("encoder", "decoder", "state_head", "error_head")   # what the autoencoder loss trains
+
+
+def _ae_params(params: dict) -> dict:
+    return {k: params[k] for k in AE_KEYS if k in params}
 _MIN_STATE_STD = 1e-4  # std floor: a constant state entry maps to ~0 instead of dividing by 0
 
 
@@ -333,6 +362,9 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
     """One gradient step of every loss on a batch (leading axis B on every leaf)."""
     _check_obs(state, batch.obs, "batch.obs")
     _check_obs(state, batch.next_obs, "batch.next_obs")
+    if state.label_dim and (batch.label is None or batch.label.shape[-1:] != (state.label_dim,)):
+        got = None if batch.label is None else batch.label.shape
+        raise ValueError(f"batch.label must end in ({state.label_dim},) for error_prediction, got {got}")
     nets = _nets(state)
     hp = state.hparams
     params, opt_state = dict(state.params), dict(state.opt_state)
@@ -388,9 +420,14 @@ def update(state: SacState, batch: replay.Transition, key: jax.Array) -> tuple[S
             z = nets.encoder.apply(aep["encoder"], batch.obs["image"])
             loss, aux = latent_reconstruction_loss(nets.decoder, aep["decoder"], z, batch.obs["image"], hp.lambda_z)
             state_loss = jnp.mean((nets.state_head.apply(aep["state_head"], z) - x_state) ** 2)
-            return loss + hp.state_prediction * state_loss, {**aux, "state_prediction_loss": state_loss}
+            aux = {**aux, "state_prediction_loss": state_loss}
+            loss = loss + hp.state_prediction * state_loss
+            if nets.error_head is not None:
+                error_loss = jnp.mean((nets.error_head.apply(aep["error_head"], z) - batch.label) ** 2)
+                loss, aux = loss + state.config.error_prediction * error_loss, {**aux, "error_prediction_loss": error_loss}
+            return loss, aux
 
-        aep = {k: params[k] for k in AE_KEYS}
+        aep = _ae_params(params)
         (_, ae_aux), grads = jax.value_and_grad(ae_loss_fn, has_aux=True)(aep)
         # L2 weight decay on the decoder, added to its gradient as in RAE (torch Adam weight_decay).
         grads["decoder"] = jax.tree.map(
