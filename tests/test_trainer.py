@@ -245,6 +245,16 @@ def test_the_error_label_rides_beside_the_transition_and_only_with_an_image(skil
     assert jax.tree.all(jax.tree.map(np.array_equal, *params))
 
 
+@pytest.mark.parametrize("env_name", ["peg", "lever", "door"])
+def test_every_env_gives_the_error_label(env_name):
+    # the label reads only the env API's keys (obs["target"], info["target_true"]); traced, not run
+    from sacgmm_jax.refine import agents
+
+    env = envs.make(env_name, image_size=16)
+    shape = jax.eval_shape(lambda k: agents.target_error(env.reset(k)), jax.random.key(0))
+    assert shape.shape == (agents.ERROR_LABEL_DIM,)
+
+
 @pytest.mark.parametrize("time_aware", [False, True])
 def test_time_aware_state_and_time_limit_terminal(skill, time_aware):
     """With time_aware the SAC state ends with the fraction of the episode left and a time-limit

@@ -71,11 +71,11 @@ ERROR_LABEL_DIM = 3
 
 
 def target_error(state: State) -> jax.Array:
-    """(3,) the observed target's error, observed - true (cm, so that 1 cm of noise is a label of
-    order 1): what only a simulator knows, the label of `SacConfig.error_prediction`. It teaches
-    the image latent to show the error; the actor and critic never see it (trainer.py stores it
-    beside the transition, outside the obs)."""
-    return 100.0 * (state.info["target_obs"] - state.info["target_true"])
+    """(3,) the observed target's error, obs["target"] - info["target_true"] (the env API's keys;
+    cm, so that 1 cm of noise is a label of order 1): what only a simulator knows, the label of
+    `SacConfig.error_prediction`. It teaches the image latent to show the error; the actor and
+    critic never see it (trainer.py stores it beside the transition, outside the obs)."""
+    return 100.0 * (state.obs["target"] - state.info["target_true"])
 
 
 def decision(env: MjxEnv, spec: AgentSpec, skill: skill_lib.Skill, base_cond, state: State,
