@@ -39,6 +39,15 @@ def random_transitions(key, n, obs_spec, action_dim):
     )
 
 
+def blobs(key, n, size, spread, width):
+    """(centres (n, 2) uniform in [-spread, spread], images (n, size, size)): a Gaussian blob of
+    squared width `width` at each centre on a [-1, 1]^2 grid, what an autoencoder learns quickly."""
+    centres = jax.random.uniform(key, (n, 2), minval=-spread, maxval=spread)
+    grid = jnp.linspace(-1, 1, size)
+    return centres, jnp.exp(-((grid[None, :, None] - centres[:, 0, None, None]) ** 2
+                              + (grid[None, None, :] - centres[:, 1, None, None]) ** 2) / width)
+
+
 # --- tanh-squashed Gaussian -------------------------------------------------------------
 
 
@@ -186,11 +195,7 @@ def test_image_update_runs_and_reconstruction_improves():
     assert set(state.params) == {"actor", "critic", "encoder", "decoder", "state_head"}
     assert set(state.target_params) == {"critic", "encoder"}
     batch = random_transitions(jax.random.key(1), 16, spec, 4)
-    # Smooth images (a blurred blob per sample) are what an autoencoder can learn quickly.
-    grid = jnp.linspace(-1, 1, 32)
-    centres = jax.random.uniform(jax.random.key(2), (16, 2), minval=-0.5, maxval=0.5)
-    blob = jnp.exp(-((grid[None, :, None] - centres[:, 0, None, None]) ** 2
-                     + (grid[None, None, :] - centres[:, 1, None, None]) ** 2) / 0.05)
+    _, blob = blobs(jax.random.key(2), 16, 32, 0.5, 0.05)
     batch = batch.replace(obs={**batch.obs, "image": jnp.stack([blob, 1 - blob], axis=1)})
     step = jax.jit(sac.update)
     losses = []
@@ -212,10 +217,7 @@ def test_state_prediction_teaches_the_latent_where_the_blob_is():
     config = sac.SacConfig(hidden=(32, 32), batch_size=64, encoder_features=(8, 16, 16),
                            **{**PAPER_SAC, "latent_dim": 8})
     n = 64
-    centres = jax.random.uniform(jax.random.key(2), (n, 2), minval=-0.6, maxval=0.6)
-    grid = jnp.linspace(-1, 1, 16)
-    blob = jnp.exp(-((grid[None, :, None] - centres[:, 0, None, None]) ** 2
-                     + (grid[None, None, :] - centres[:, 1, None, None]) ** 2) / 0.02)
+    centres, blob = blobs(jax.random.key(2), n, 16, 0.6, 0.02)
     batch = random_transitions(jax.random.key(1), n, spec, 2)
     batch = batch.replace(obs={"state": centres, "image": blob[:, None]})
     step = jax.jit(sac.update)
@@ -247,10 +249,7 @@ def test_error_prediction_trains_the_encoder_alone_and_the_latent_learns_the_lab
     config = sac.SacConfig(hidden=(32, 32), batch_size=64, encoder_features=(8, 16, 16), error_prediction=1.0,
                            **{**PAPER_SAC, "latent_dim": 8})
     n = 64
-    centres = jax.random.uniform(jax.random.key(2), (n, 2), minval=-0.6, maxval=0.6)
-    grid = jnp.linspace(-1, 1, 16)
-    blob = jnp.exp(-((grid[None, :, None] - centres[:, 0, None, None]) ** 2
-                     + (grid[None, None, :] - centres[:, 1, None, None]) ** 2) / 0.02)
+    centres, blob = blobs(jax.random.key(2), n, 16, 0.6, 0.02)
     batch = random_transitions(jax.random.key(1), n, spec, 2)
     batch = batch.replace(obs={**batch.obs, "image": blob[:, None]}, label=centres)
     state = sac.init(jax.random.key(0), config, spec, 2, sac.SacHparams.from_config(config, ae_lr=3e-3), label_dim=2)

@@ -3,7 +3,7 @@
 # target's error, which the linear head learns to read off the image latent; actor and critic
 # never see it. Without the label the same view gives 42.2 +- 16.1% against 51.0 +- 6.8% without
 # depth (results/lever_depth/, H200, 2026-12-25); with it, on the CPU at 4096 decisions,
-# 73.0 +- 7.5% against 42.3 +- 15.0% (BENCHMARKS.md, "The lever's depth camera"). Compare per
+# 77.0 +- 10.4% against 42.3 +- 15.0% (BENCHMARKS.md, "The lever's depth camera"). Compare per
 # seed with Table II's lever no-depth cell at 1 cm (the final episodes do not depend on the camera).
 name: lever_depth_label
 table: plain

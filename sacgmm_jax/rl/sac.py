@@ -303,7 +303,10 @@ AE_KEYS = ("encoder", "decoder", "state_head", "error_head")   # what the autoen
 
 
 def _ae_params(params: dict) -> dict:
+    """The autoencoder's part of `params` (the heads it has)."""
     return {k: params[k] for k in AE_KEYS if k in params}
+
+
 _MIN_STATE_STD = 1e-4  # std floor: a constant state entry maps to ~0 instead of dividing by 0
 
 
