@@ -2,7 +2,9 @@
 # warp-lang for a device call that carries at most 64 MiB with the working tree (~16 MiB): the
 # wheel (~150 MB) repacked as one tar.xz of its installed tree (~101 MB for 1.20.1) and split into
 # three parts, .wp1/ .wp2/ .wp3/ (ignored by git), that calls to the same warm machine carry one
-# after the other (each call's own work beside it).
+# after the other (each call's own work beside it). PART_MB="17 52" cuts the first two parts at
+# those sizes (MB) and leaves the rest to the third, e.g. a small first part beside the wheels of
+# .whl, which only the first call carries; unset, the three parts are equal.
 #
 #   bash bench/warp_parts.sh pack [VERSION]     # here, with network: writes .wp1/ .wp2/ .wp3/
 #   bash bench/warp_parts.sh split              # here: re-split an older .wp1/ + .wp2/ pack in three
@@ -16,7 +18,17 @@ split_in_parts() {   # $1: the tar.xz; writes .wp1/part_aa .. .wp$PARTS/part_a?
   local size tmp
   tmp=$(mktemp -d)
   size=$(stat -c %s "$1")
-  split -b $(( size / PARTS + 1 )) "$1" "$tmp/part_"
+  if [ -n "${PART_MB:-}" ]; then
+    local skip=0 k=0 mb
+    for mb in $PART_MB; do
+      dd if="$1" of="$tmp/part_$((k + 1))" bs=1M skip=$skip count="$mb" status=none
+      skip=$((skip + mb)); k=$((k + 1))
+    done
+    [ "$k" -eq $((PARTS - 1)) ] || { echo "PART_MB: give $((PARTS - 1)) sizes, got '$PART_MB'"; exit 2; }
+    dd if="$1" of="$tmp/part_$((k + 1))" bs=1M skip=$skip status=none
+  else
+    split -b $(( size / PARTS + 1 )) "$1" "$tmp/part_"
+  fi
   rm -rf .wp[0-9] && local i=1
   for f in "$tmp"/part_*; do
     mkdir -p ".wp$i" && mv "$f" ".wp$i/" && i=$((i + 1))
