@@ -7,6 +7,12 @@ The board, a mocap body moved to a random place and height each episode, has a s
 wider than the peg, built from four boxes, with `rim_radius` capsule beads along the hole's
 edges (a rounded rim: a peg edge landing on the inner half of a bead is pushed toward the
 hole, one landing further out jams). Only explicit peg-board pairs collide (24 contact slots).
+The board's top slopes down toward the hole by `board_slope` (a shallow funnel around the hole,
+as part nests and countersunk fixture plates have): each box is tilted about the hole's edge, so
+a peg pressed onto the board beyond the rim lies along the slope and tilts in its compliant
+grasp toward whichever side of the hole it landed on, where on a flat board it rests level and
+the pads feel the same wherever it is (BENCHMARKS.md, "The peg's tactile image"). The rim and
+the hole's opening are those of the flat board; below the rim the hole widens with the tilt.
 
 Grasp model. The peg hangs from the gripper on a 6-DoF spring-damper mount at the grasp point
 (4000 N/m; 0.5 N m/rad about the horizontal axes, where a gel grasp lets a peg pivot, 8 N m/rad
@@ -56,6 +62,7 @@ class PegConfig(EnvConfig):
 
     clearance: float = 0.003            # hole half width minus peg half width (paper: 3 mm a side)
     rim_radius: float = 0.003           # radius of the rounded rim beads (see bench/peg_calibration.py)
+    board_slope: float = 0.15           # the board's top falls toward the hole at this angle (rad)
     success_depth: float = 0.02         # peg tip below the rim crest that counts as inserted
     board_range: float = 0.05           # board centre xy uniform in [-r, r]^2
     board_height_range: float = 0.02    # board (rim crest) height uniform in +-r about the model's
@@ -88,6 +95,8 @@ class PegConfig(EnvConfig):
         lo, hi = self.start_height
         if not 0 < lo <= hi:
             raise ValueError(f"start_height must be (lo, hi) with 0 < lo <= hi, got {self.start_height}")
+        if not 0 <= self.board_slope <= 0.3:   # steeper, the funnel guides the peg in without the sensor
+            raise ValueError(f"board_slope must be in [0, 0.3] rad, got {self.board_slope}")
         if self.image_every < 0:
             raise ValueError(f"image_every must be >= 0, got {self.image_every}")
         if self.tactile_deadband < 0:
@@ -99,7 +108,7 @@ class PegEnv(MjxEnv):
 
     config_class = PegConfig
     xml_name = "peg.xml"
-    behaviour_version = 2   # 2: the placement in x, y, z and the state of 2026-12-18
+    behaviour_version = 3   # 3: the board's top slopes toward the hole (2026-12-25)
     image_channels = 6   # pressed per pad, then shear (u, v) per pad (envs.tactile)
 
     def __init__(self, config: PegConfig | None = None, **overrides):
@@ -121,7 +130,7 @@ class PegEnv(MjxEnv):
         )
 
     def _load_model(self) -> mujoco.MjModel:
-        """The XML with the hole and rim rebuilt from the config's clearance and rim radius."""
+        """The XML with the hole and rim rebuilt from the config's clearance, rim radius and board slope."""
         spec = mujoco.MjSpec.from_file(str(ASSETS / self.xml_name))
         h = _PEG_HALF_WIDTH + self.config.clearance
         r = self.config.rim_radius
@@ -130,16 +139,24 @@ class PegEnv(MjxEnv):
             raise ValueError(
                 f"hole half width {h} + 2 rim_radius {r} must stay inside the board half width {w}"
             )
-        wall_z, wall_hz = -(t + r) / 2, (t - r) / 2
+        half, wall_hz = (w - h) / 2, (t - r) / 2
         for sign, axis in ((1, "x"), (-1, "x"), (1, "y"), (-1, "y")):
             tag = ("p" if sign > 0 else "n") + axis
             wall, rim = spec.geom(f"wall_{tag}"), spec.geom(f"rim_{tag}")
-            c, off = sign * (h + w) / 2, sign * (h + r)
-            if axis == "x":
-                wall.pos, wall.size = [c, 0, wall_z], [(w - h) / 2, w, wall_hz]
+            off = sign * (h + r)
+            # Each box turns about its top edge at the hole (kept at (sign h, -r) in the plane
+            # across that edge), so that its top rises away from the hole by board_slope.
+            turn = -sign * self.config.board_slope
+            u, z = -sign * half, wall_hz      # that edge in the box's frame (across, up)
+            cu = sign * h - (u * np.cos(turn) + z * np.sin(turn))
+            cz = -r - (-u * np.sin(turn) + z * np.cos(turn))
+            if axis == "x":   # about y
+                wall.pos, wall.size = [cu, 0, cz], [half, w, wall_hz]
+                wall.quat = [np.cos(turn / 2), 0, np.sin(turn / 2), 0]
                 rim.fromto = [off, -h, -r, off, h, -r]
-            else:
-                wall.pos, wall.size = [0, c, wall_z], [h, (w - h) / 2, wall_hz]
+            else:             # about x, whose turn of (y, z) has the opposite sign
+                wall.pos, wall.size = [0, cu, cz], [h, half, wall_hz]
+                wall.quat = [np.cos(turn / 2), -np.sin(turn / 2), 0, 0]
                 rim.fromto = [-h, off, -r, h, off, -r]
             rim.size = [r, 0, 0]
         return spec.compile()

@@ -156,6 +156,29 @@ def test_config_errors():
         envs.make("peg", clearance=-0.001)
     with pytest.raises(ValueError, match="success_depth"):
         envs.make("peg", success_depth=0.5)
+    with pytest.raises(ValueError, match=r"board_slope must be in \[0, 0.3\] rad, got 0.5"):
+        envs.make("peg", board_slope=0.5)
+
+
+def test_board_top_rises_away_from_the_hole(env):
+    """The board's top, found by a ray from above, rises by tan(board_slope) per metre away from
+    the hole on all four sides, from the rim's height at the hole's edge."""
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.mocap_pos[0] = [0.0, 0.0, env.crest_z]
+    mujoco.mj_forward(m, d)
+    h, r, a = 0.025 + env.config.clearance, env.config.rim_radius, env.config.board_slope
+    board = np.array([0, 0, 1, 0, 0, 0], np.uint8)   # the board's geom group
+    for direction in ([1, 0], [-1, 0], [0, 1], [0, -1]):
+        heights = []
+        for dist in (0.05, 0.07, 0.09):
+            xy = dist * np.array(direction, float)
+            geomid = np.array([-1], np.int32)
+            depth = mujoco.mj_ray(m, d, np.array([*xy, env.crest_z + 0.1]), np.array([0.0, 0.0, -1.0]), board, 1, -1,
+                                  geomid)
+            heights.append(0.1 - depth)   # above the rim's crest
+        expected = -r + np.tan(a) * (np.array([0.05, 0.07, 0.09]) - h)
+        np.testing.assert_allclose(heights, expected, atol=2e-4, err_msg=str(direction))
 
 
 # --- physics: the scripted expert, in C MuJoCo on the same model ---------------------------
@@ -300,6 +323,23 @@ def test_tactile_shear_shows_the_size_of_the_error(env, fns, states):
     np.testing.assert_allclose(np.abs(fitted), np.abs(mount), rtol=0.25, atol=0.003)
     agree = np.sign(fitted) == np.sign(mount)   # one sign convention for all four (pad 0's normal)
     assert agree.all() or not agree.any(), (fitted, mount)
+
+
+def test_peg_pressed_onto_the_board_lies_along_its_slope(env, fns, states):
+    """Pressed onto the board 60 mm off the hole (its whole face beyond the rim), the peg tilts in
+    its grasp as far as the board slopes, about the axis and with the sign that tell which side of
+    the hole it is on (on a flat board it would rest level, 0 whatever the side)."""
+    _, step, image = fns
+    offsets = jnp.array([[0.06, 0.0, -0.03], [-0.06, 0.0, -0.03], [0.0, 0.06, -0.03], [0.0, -0.06, -0.03]])
+    s = _rollout(step, states, states.info["target_true"] + offsets, 90, jnp.ones(B, bool))[-1]
+    mount = np.asarray(s.data.qpos[:, env.mount_qpos])
+    tilt = np.array([mount[0, 4], mount[1, 4], mount[2, 3], mount[3, 3]])   # ry for x offsets, rx for y
+    assert not np.any(np.asarray(s.metrics["lost"])), mount
+    slope = env.config.board_slope
+    np.testing.assert_allclose(np.abs(tilt), slope, rtol=0.25)
+    assert np.sign(tilt).tolist() == [-1, 1, 1, -1], tilt
+    img = np.asarray(image(s))
+    assert np.abs(img[0] - img[1]).max() > 0.1 and np.abs(img[2] - img[3]).max() > 0.1
 
 
 def test_image_every_refreshes_on_schedule(contact_rollout):

@@ -1,7 +1,8 @@
 <!-- Peg insertion: a floating 3-DoF gripper holds a 50 mm box peg by pad friction above a board
      with a 56 mm square hole (3 mm clearance per side) whose rim edges are rounded (3 mm beads).
-     Lengths in m. Geometry that PegConfig controls (clearance, rim radius) is rewritten by
-     envs/peg.py through MjSpec; the numbers here are the defaults.
+     Lengths in m. Geometry that PegConfig controls (clearance, rim radius, the board top's slope
+     toward the hole) is rewritten by envs/peg.py through MjSpec; the numbers here are those of a
+     flat board with the default hole and rim.
      All geoms have contype = conaffinity = 0: only the explicit <pair>s below collide, which keeps
      MJX's per-step contact slots to 24 (box-box 4 each, capsule-box 2 each), 48 constraint rows. -->
 <mujoco model="peg">

@@ -6,12 +6,12 @@ interactions: 4096
 window: 32
 updates_per_iteration: 16
 warmup: 256
-buffer_capacity: 100000
+buffer_capacity: 8192
 chunk_iterations: 4
 eval_every: 512
 eval_episodes: 10
 final_eval_episodes: 100
-final_eval_batch: 100
+final_eval_batch: 0
 checkpoint_every: 2048
 residual_scale: 0.3
 demo_episodes: 20
@@ -22,6 +22,8 @@ reward_scale: 100.0
 episode_steps: 300
 image_size: 64
 camera_fovy: 0.0
+camera_mount: world
+physics: jax
 time_aware: true
 sac:
   hidden:
@@ -54,6 +56,7 @@ sac:
   lambda_z: 1.0e-06
   decoder_weight_decay: 1.0e-07
   state_prediction: 0.0
+  error_prediction: 0.0
 delta:
   adapt_priors: true
   adapt_means: true
@@ -73,6 +76,7 @@ skill:
   subsample: 2
   n_demos: 20
   demo_seed: 0
+  fit_restarts: 5
 demos: ''
 demo_tolerance: 0.05
 cache_dir: runs/cache
