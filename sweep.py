@@ -39,6 +39,9 @@ def _parser():
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
+    p.add_argument("--build-ahead", dest="build_ahead", type=int, default=1, metavar="N",
+                   help="cells built and compiled at once, in threads, while one runs (default 1); more "
+                        "overlap long builds with short cells on a many-core host")
     cli.add_determinism_flag(p)
     cli.add_compile_cache_flag(p)
     from sacgmm_jax.experiment import distributed
@@ -94,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out or f"results/{spec.name}"
         result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
                                  only=only, compile_ahead=args.compile_ahead, reuse=args.reuse,
-                                 overwrite=args.overwrite)
+                                 overwrite=args.overwrite, build_ahead=args.build_ahead)
         if not distributed.is_main():
             return 0
         print(f"sweep {spec.name}: {result['runs']} runs in {result['cells']} cells "

@@ -207,6 +207,24 @@ def test_cell_runs_on_its_ahead_compiled_programs(point, tmp_path, agent):
     assert len(list(tmp_path.rglob("summary.json"))) == 3
 
 
+def test_cells_built_at_once_give_the_same_runs(swept, tmp_path):
+    """build_ahead=2 builds and compiles the gmm and sacgmm cells at once: every run's records are
+    those of the sweep built one cell ahead."""
+    spec = sweep_spec.SweepSpec.from_dict({**SPEC, "axes": {**SPEC["axes"], "agent": ["gmm", "sacgmm"]}})
+    need = memory.run_bytes(point_prepare()(swept["cells"][1].cfg))["total"]
+    calls = []
+    with contextlib.redirect_stdout(io.StringIO()):
+        sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False,
+                        memory_limit=str(int(2.5 * need / memory.BUDGET_FRACTION)), build_ahead=2)
+    assert [c.agent for c in calls] == ["gmm", "sacgmm"]
+    for cell in swept["cells"][:2]:
+        for r in cell.runs:
+            assert_same_records(records(tmp_path / "cells" / cell.name / r.name),
+                                records(swept["out"] / "cells" / cell.name / r.name))
+    with pytest.raises(ValueError, match="build_ahead must be an integer >= 1, got 0"):
+        sweep.run_sweep(spec, tmp_path / "none", prepare=point_prepare(), progress=False, build_ahead=0)
+
+
 def test_reuse_copies_runs_with_the_same_config_from_another_sweep(swept, tmp_path):
     """Table I's runs are inside Table II's: a sweep given --reuse runs none of them again."""
     spec = {"name": "point_subset", "table": "table1",

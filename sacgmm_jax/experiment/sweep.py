@@ -345,7 +345,8 @@ def _write_cell_summary(out: Path, cell: sweep_spec.Cell) -> None:
 def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Callable | None = None,
               progress: bool = True, memory_limit: str | None = None,
               stop_after_chunks: int | None = None, only: dict[str, list] | None = None,
-              compile_ahead: bool = True, reuse: list[str | Path] = (), overwrite: bool = False) -> dict:
+              compile_ahead: bool = True, reuse: list[str | Path] = (), overwrite: bool = False,
+              build_ahead: int = 1) -> dict:
     """Run every cell of `spec` not yet done in out_dir, then write the table and plots.
 
     out_dir is locked for the sweep's life (rundir.claim: a second sweep on it stops with an error
@@ -358,16 +359,21 @@ def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Calla
     stop_after_chunks interrupts the sweep after that many chunks, a GMM-only group counting as
     one (to test resuming). compile_ahead: compile each cell's programs for its group size while
     the cell before it runs (False: each program compiles at its first call, as jit does).
+    build_ahead: how many cells are built (and compiled) at once, in threads, ahead of the one
+    running; more than 1 takes a long build off the critical path where the cells before it run
+    shorter than it builds (the same records either way).
     reuse: other sweeps' output directories whose finished runs with the same config are copied
     in instead of run again (counted as skipped).
     Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
     """
+    if not (isinstance(build_ahead, int) and build_ahead >= 1):
+        raise ValueError(f"build_ahead must be an integer >= 1, got {build_ahead!r}")
     out = Path(out_dir)
     lock = rundir.claim(out, OUTPUTS, "overwrite" if overwrite else "resume", what="sweep") \
         if distributed.is_main() else None
     try:
         return _run_sweep(spec, out, prepare or run_lib.prepare, progress, memory_limit, stop_after_chunks,
-                          only, compile_ahead, reuse)
+                          only, compile_ahead, reuse, build_ahead)
     finally:
         if lock is not None:
             lock.release()
@@ -407,7 +413,7 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict]) -> None:
 
 
 def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chunks, only, compile_ahead,
-               reuse) -> dict:
+               reuse, build_ahead) -> dict:
     t_call = time.perf_counter()
     cells = sweep_spec.expand(spec)
     selected = sweep_spec.select(spec, cells, only or {})
@@ -458,14 +464,17 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
 
     todo = [(c, r) for c, r in pending if r]
     timed: dict[str, dict] = {}   # cell -> its build and run time in this call (timing.json)
-    # One cell ahead: its program is built and compiled (host work) while the current cell runs.
-    with ThreadPoolExecutor(max_workers=1) as ahead:
-        next_cell = ahead.submit(build, *todo[0]) if todo else None
+    # build_ahead cells ahead: their programs are built and compiled (host work) while the
+    # current cell runs, a cell's build starting as the cell build_ahead before it starts to run.
+    with ThreadPoolExecutor(max_workers=build_ahead) as ahead:
+        built = [ahead.submit(build, *todo[k]) for k in range(min(build_ahead, len(todo)))]
         for k, (cell, runs) in enumerate(todo):
             if bar is not None:
                 bar.set_postfix_str(cell.name)
-            batched, need, size = next_cell.result()
-            next_cell = ahead.submit(build, *todo[k + 1]) if k + 1 < len(todo) else None
+            batched, need, size = built[k].result()
+            built[k] = None   # the cell's program lives as long as it runs, not to the sweep's end
+            if k + build_ahead < len(todo):
+                built.append(ahead.submit(build, *todo[k + build_ahead]))
             groups = [runs[i:i + size] for i in range(0, len(runs), size)]
             if len(groups) > 1:
                 print(f"sweep {spec.name}: cell {cell.name}: {len(runs)} runs x {memory.fmt(need['total'])} "
