@@ -8,7 +8,8 @@ This is the calibration behind the defaults (3 mm clearance a side, 3 mm rim bea
 depth): with sigma = 1 cm the open-loop expert should succeed ~20 % of the time (the rate the
 issue expects from a demo-fitted GMM without SAC), with sigma = 0 always. Measured on 100
 episodes (2-core CPU, 2026-12-18, the scene of that date), sigma 0 / 5 mm / 1 cm / 2 cm: 100 / 68
-/ 24 / 5 % with 3 mm beads, 100 / 91 / 38 / 9 % with 6 mm (95 % intervals are about +-9 %).
+/ 24 / 5 % with 3 mm beads, 100 / 91 / 38 / 9 % with 6 mm (95 % intervals are about +-9 %); the
+same 100 / 68 / 24 / 5 % on the board sloped 0.15 rad toward the hole (2026-12-25, the default since).
 """
 from __future__ import annotations
 
@@ -44,10 +45,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--clearance", type=float, default=None)
     parser.add_argument("--rim_radius", type=float, default=None)
+    parser.add_argument("--board_slope", type=float, default=None)
     parser.add_argument("--json", default=None, help="write results here")
     args = parser.parse_args()
 
-    overrides = {k: getattr(args, k) for k in ("clearance", "rim_radius") if getattr(args, k) is not None}
+    overrides = {k: getattr(args, k) for k in ("clearance", "rim_radius", "board_slope") if getattr(args, k) is not None}
     env = envs.make("peg", **overrides)
     cfg = env.config
     move = jax.jit(functools.partial(
@@ -56,7 +58,8 @@ def main() -> None:
     ))
     starts = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(args.seed), args.episodes))
     rng = np.random.default_rng(args.seed)
-    geometry = {"clearance": cfg.clearance, "rim_radius": cfg.rim_radius, "success_depth": cfg.success_depth}
+    geometry = {"clearance": cfg.clearance, "rim_radius": cfg.rim_radius, "board_slope": cfg.board_slope,
+                "success_depth": cfg.success_depth}
     result = {"config": geometry, "runs": []}
     for sigma in (float(s) for s in args.sigma.split(",")):
         wins, lengths = 0, []
