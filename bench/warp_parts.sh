@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# warp-lang for a device call that carries at most 64 MiB with the working tree (~16 MiB): the
+# warp-lang for a device call that carries at most 64 MiB with the working tree (~28 MiB): the
 # wheel (~150 MB) repacked as one tar.xz of its installed tree (~101 MB for 1.20.1) and split into
 # three parts, .wp1/ .wp2/ .wp3/ (ignored by git), that calls to the same warm machine carry one
-# after the other (each call's own work beside it). PART_MB="17 52" cuts the first two parts at
-# those sizes (MB) and leaves the rest to the third, e.g. a small first part beside the wheels of
-# .whl, which only the first call carries; unset, the three parts are equal.
+# after the other (each call's own work beside it). PART_MB="34 34" cuts the first two parts at
+# those sizes (MiB) and leaves the rest to the third (29 MiB for 1.20.1), each beside the tree and
+# none beside .whl's wheels, which the call before them carries; unset, the three parts are equal.
 #
 #   bash bench/warp_parts.sh pack [VERSION]     # here, with network: writes .wp1/ .wp2/ .wp3/
 #   bash bench/warp_parts.sh split              # here: re-split an older .wp1/ + .wp2/ pack in three
@@ -14,7 +14,7 @@
 # MJX ships its own mujoco_warp, so warp-lang is all that physics="warp" adds.
 set -euo pipefail
 PARTS=3
-split_in_parts() {   # $1: the tar.xz; writes .wp1/part_aa .. .wp$PARTS/part_a?
+split_in_parts() {   # $1: the tar.xz; writes one part_* file into each of .wp1/ .. .wp$PARTS/
   local size tmp
   tmp=$(mktemp -d)
   size=$(stat -c %s "$1")
