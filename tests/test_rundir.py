@@ -278,3 +278,46 @@ def test_demos_are_recorded_at_the_tasks_noise_whatever_the_runs(tmp_path, monke
         assert (caches.demo_env(env) is env) == (noise == default)
         caches.load_or_collect_demos(env, cfg)
     assert seen == [default]   # one recording, cached for every noise level
+
+
+def test_cells_built_at_once_collect_demos_and_fit_the_skill_once(tmp_path, monkeypatch):
+    """sweep.py --build-ahead builds cells in threads: with an empty cache, threads that need the
+    same demos and skill at once record and fit them once and all read the same; nothing is left
+    half-written (two threads writing one file once collided on its temporary name)."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from envs import expert_demos
+    from sacgmm_jax.experiment import caches
+    from sacgmm_jax.refine import skill_fit
+
+    recorded, fitted, fit = [], [], skill_fit.fit_skill
+    start = threading.Barrier(3)
+
+    def collect(env, key, n, **kw):
+        recorded.append(n)
+        time.sleep(0.2)   # long enough for the other threads to arrive at the cache
+        return {"pose": np.zeros((n, 4, 3)), "velocity": np.zeros((n, 4, 3)), "length": np.full(n, 4),
+                "target": np.zeros((n, 3))}
+
+    def counted_fit(key, demos, cfg):
+        fitted.append(1)
+        time.sleep(0.2)
+        return fit(key, demos, cfg)
+
+    monkeypatch.setattr(expert_demos, "collect_demos", collect)
+    monkeypatch.setattr(skill_fit, "fit_skill", counted_fit)
+    cfg = tiny_cfg("point", "gmm", cache_dir=str(tmp_path))
+
+    def build(_):
+        start.wait()
+        demos = caches.load_or_collect_demos(PointEnv(), cfg)
+        demos = {**demos, "pose": demos["pose"] + np.linspace(0, 1, 4)[None, :, None]}
+        return caches.fit_skill_cached(jax.random.key(0), demos, cfg.skill, cfg.cache_dir)
+
+    with ThreadPoolExecutor(3) as pool:
+        skills = list(pool.map(build, range(3)))
+    assert recorded == [cfg.skill.n_demos] and fitted == [1]
+    for s in skills[1:]:
+        np.testing.assert_array_equal(np.asarray(s.gmm.means), np.asarray(skills[0].gmm.means))
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".npz", ".npz"]

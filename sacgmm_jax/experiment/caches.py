@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import threading
 from pathlib import Path
 
 import jax
@@ -20,6 +21,17 @@ from sacgmm_jax.experiment import distributed
 from sacgmm_jax.refine import skill_fit as skill_lib
 from sacgmm_jax.refine import trainer
 from sacgmm_jax.skill import gmm as gmm_lib
+
+
+_locks: dict[Path, threading.Lock] = {}
+_locks_guard = threading.Lock()
+
+
+def _filling(path: Path) -> threading.Lock:
+    """The lock of one cache file: cells built at once in threads (sweep.py --build-ahead)
+    collect a demo set or fit a skill once, the others waiting and then reading it."""
+    with _locks_guard:
+        return _locks.setdefault(Path(path).resolve(), threading.Lock())
 
 
 def demo_cache_path(env, cfg: trainer.TrainConfig) -> Path:
@@ -50,13 +62,14 @@ def load_or_collect_demos(env, cfg: trainer.TrainConfig) -> dict:
     """The env's scripted-expert demos (recorded in `demo_env(env)`), cached (demo_cache_path)."""
     env = demo_env(env)
     path = demo_cache_path(env, cfg)
-    if path.exists():
-        return demo_lib.load_demos(path)
-    demos = demo_lib.collect_demos(env, jax.random.key(cfg.skill.demo_seed), cfg.skill.n_demos)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with distributed.atomic_write(path) as f:
-        demo_lib.save_demos(f, demos)
-    return demos
+    with _filling(path):
+        if path.exists():
+            return demo_lib.load_demos(path)
+        demos = demo_lib.collect_demos(env, jax.random.key(cfg.skill.demo_seed), cfg.skill.n_demos)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with distributed.atomic_write(path) as f:
+            demo_lib.save_demos(f, demos)
+        return demos
 
 
 def _digest(demos: dict, cfg: skill_lib.SkillConfig) -> str:
@@ -87,10 +100,11 @@ def fit_skill_cached(key: jax.Array, demos: dict, cfg: skill_lib.SkillConfig, ca
     if cache_dir is None:
         return skill_lib.fit_skill(key, demos, cfg)[0]
     path = Path(cache_dir) / f"skill_{_digest(demos, cfg)}.npz"
-    if path.exists():
-        return load_skill(path)
-    skill, _ = skill_lib.fit_skill(key, demos, cfg)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with distributed.atomic_write(path) as f:
-        save_skill(f, skill)
-    return skill
+    with _filling(path):
+        if path.exists():
+            return load_skill(path)
+        skill, _ = skill_lib.fit_skill(key, demos, cfg)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with distributed.atomic_write(path) as f:
+            save_skill(f, skill)
+        return skill

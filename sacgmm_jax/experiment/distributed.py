@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import threading
 from pathlib import Path
 
 import jax
@@ -56,9 +57,10 @@ def is_main() -> bool:
 @contextlib.contextmanager
 def atomic_write(path: str | Path, mode: str = "wb"):
     """A file to write `path` through: written whole under a temporary name, then renamed, so
-    processes sharing a cache or an output directory never read a partial file."""
+    processes sharing a cache or an output directory never read a partial file. The temporary
+    name is the writer's process and thread, so threads writing one path at once do not collide."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         with open(tmp, mode) as f:
             yield f
