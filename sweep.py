@@ -12,6 +12,8 @@ are skipped. Axes and cells: sacgmm_jax/experiment/sweep_spec.py; memory splitti
 """
 from __future__ import annotations
 
+import os
+import signal
 import sys
 
 import yaml
@@ -40,8 +42,9 @@ def _parser():
     p.add_argument("--no-compile-ahead", dest="compile_ahead", action="store_false",
                    help="compile each program at its first call instead of while the previous cell runs")
     p.add_argument("--build-ahead", dest="build_ahead", type=int, default=1, metavar="N",
-                   help="cells built and compiled at once, in threads, while one runs (default 1); more "
-                        "overlap long builds with short cells on a many-core host")
+                   help="cells built and compiled at once, in threads, while one runs (default 1); builds at "
+                        "once share Python's lock and took 2-3.6 times as long each on an H200 (BENCHMARKS.md, "
+                        "\"Sweeps\")")
     cli.add_determinism_flag(p)
     cli.add_compile_cache_flag(p)
     from sacgmm_jax.experiment import distributed
@@ -55,6 +58,14 @@ def _yaml_value(text: str, what: str):
         return yaml.safe_load(text)
     except yaml.YAMLError as e:
         raise ValueError(f"{what}: {text!r} is not a YAML value ({getattr(e, 'problem', None) or e})") from None
+
+
+class Terminated(BaseException):
+    """SIGTERM reached the sweep (a job's time limit, `timeout`)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated("SIGTERM")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,9 +106,18 @@ def main(argv: list[str] | None = None) -> int:
             cli.use_compile_cache(spec.base.get("cache_dir", TrainConfig.cache_dir))
         distributed.initialize_from_flags(args)
         out = args.out or f"results/{spec.name}"
-        result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
-                                 only=only, compile_ahead=args.compile_ahead, reuse=args.reuse,
-                                 overwrite=args.overwrite, build_ahead=args.build_ahead)
+        # SIGTERM: the finished runs are on disk already; run_sweep adds this call's time of the
+        # cells it finished to timing.json, and the cut cell is run again by the next call.
+        signal.signal(signal.SIGTERM, _on_sigterm)
+        try:
+            result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
+                                     only=only, compile_ahead=args.compile_ahead, reuse=args.reuse,
+                                     overwrite=args.overwrite, build_ahead=args.build_ahead)
+        except Terminated:
+            print(f"\nsweep {spec.name}: stopped by SIGTERM; its finished runs are in {out}/, their cells' times "
+                  "in timing.json", file=sys.stderr, flush=True)
+            sys.stdout.flush()
+            os._exit(143)   # not waiting for the threads that may still compile the next cells
         if not distributed.is_main():
             return 0
         print(f"sweep {spec.name}: {result['runs']} runs in {result['cells']} cells "

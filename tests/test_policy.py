@@ -207,7 +207,7 @@ def test_selected_is_the_best_evaluated_policy_of_the_summary(tiny_run):
     loaded = deploy.load(tiny_run.dir, "selected")
     assert loaded.step == sel["decisions"]
     k_final = jax.random.split(jax.random.key(cfg.seed), 4)[3]
-    again = run_lib._evaluate(loaded.program, loaded.agent, k_final, cfg.final_eval_episodes, batch=cfg.final_batch)
+    again = run_lib._evaluate(loaded.program, loaded.agent, k_final, cfg.final_eval_episodes)
     logged = [r for r in map(json.loads, (tiny_run.dir / "metrics.jsonl").read_text().splitlines())
               if r["kind"] == "selected"][0]
     assert again["outcomes"] == logged["outcomes"] and again["success"] == sel["success"]

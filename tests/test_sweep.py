@@ -129,6 +129,31 @@ def test_timing_sums_the_calls_that_finished_cells(swept):
     assert t["device"] == f"{jax.device_count()} x {jax.devices()[0].device_kind}"
 
 
+def test_a_cut_call_keeps_the_times_of_the_cells_it_finished(point, tmp_path):
+    """A call ended by a signal (sweep.py turns SIGTERM into an exception) or an error while it
+    builds its second cell writes timing.json with its first cell, marked as cut, and re-raises;
+    the next call runs only the cell it cut."""
+    spec = sweep_spec.SweepSpec.from_dict({**SPEC, "axes": {**SPEC["axes"], "agent": ["gmm", "sacgmm"]}})
+    prepare = point_prepare()
+
+    def cut_at_sacgmm(cfg):
+        if cfg.agent == "sacgmm":
+            raise KeyboardInterrupt
+        return prepare(cfg)
+
+    with contextlib.redirect_stdout(io.StringIO()), pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(spec, tmp_path, prepare=cut_at_sacgmm, progress=False)
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert [sorted(c["cells"]) for c in t["calls"]] == [["agent-gmm"]]
+    assert t["calls"][0]["cut"] == "KeyboardInterrupt" and t["wall_s"] == t["calls"][0]["wall_s"] > 0
+    calls = []
+    with contextlib.redirect_stdout(io.StringIO()):
+        sweep.run_sweep(spec, tmp_path, prepare=point_prepare(calls), progress=False)
+    assert [c.agent for c in calls] == ["sacgmm"]
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert sorted(t["cells"]) == ["agent-gmm", "agent-sacgmm"] and "cut" not in t["calls"][1]
+
+
 def test_timing_drops_the_times_of_rerun_runs(tmp_path):
     """A later call that runs a run an earlier call timed (deleted since, so run again) replaces
     that cell's earlier times; runs of one cell split over calls add up; an entry that names no
@@ -192,17 +217,20 @@ def test_interrupted_sweep_resumes_without_redoing_finished_cells(swept):
 
 @pytest.mark.parametrize("agent", ["gmm", "sacgmm"])
 def test_cell_runs_on_its_ahead_compiled_programs(point, tmp_path, agent):
-    """compile_ahead covers every program a group calls: running the group compiles nothing more."""
+    """compile_ahead covers every program a group calls: running the group compiles nothing more.
+    The periodic evaluations (2 episodes) run on the final ones' program (calls of 4)."""
     from jax.sharding import Mesh
     import jax
 
-    cell = next(c for c in sweep_spec.expand(sweep_spec.SweepSpec.from_dict(SPEC)) if c.cfg.agent == agent)
+    spec = {**SPEC, "base": {**SPEC["base"], "final_eval_batch": 4}}
+    cell = next(c for c in sweep_spec.expand(sweep_spec.SweepSpec.from_dict(spec)) if c.cfg.agent == agent)
+    assert (cell.cfg.eval_episodes, cell.cfg.eval_batch) == (2, 4)
     batched = sweep._Batched(point_prepare()(cell.cfg), Mesh(np.array(jax.devices()), ("runs",)))
     runs = list(cell.runs[:3])
     batched.compile_ahead(4)
     assert sweep._run_group(batched, cell, runs, 4, tmp_path, lambda n: None, lambda: False)
-    jitted = [batched.start, batched.chunk, batched.fold, *batched._evaluate.values()]
-    assert [f.fn._cache_size() for f in jitted] == [0] * len(jitted)
+    jitted = [batched.start, batched.chunk, batched.fold, batched._evaluate]
+    assert [f.fn._cache_size() for f in jitted] == [0] * len(jitted) and len(batched._evaluate.compiled) == 1
     assert all(f.compiled for f in jitted if agent == "sacgmm" or f not in (batched.chunk, batched.fold))
     assert len(list(tmp_path.rglob("summary.json"))) == 3
 

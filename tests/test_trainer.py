@@ -119,7 +119,8 @@ def test_evaluation_episodes_do_not_depend_on_the_batch(skill):
     # 3 episodes in calls of 2: the last call is padded (no new shape) and cut back to 3.
     three = run_lib._evaluate(program, agent, jax.random.key(5), 3, batch=2)
     assert three["trials"] == 3 and three["successes"] == int(whole["success"][:3].sum())
-    assert program.cfg.final_batch == program.cfg.eval_episodes  # 0 = eval_episodes
+    assert program.cfg.eval_batch == program.cfg.eval_episodes  # 0 = eval_episodes
+    assert tiny_cfg("point", "sacgmm", eval_episodes=2, final_eval_episodes=8, final_eval_batch=8).eval_batch == 8
     with pytest.raises(ValueError, match="final_eval_batch must be >= 0"):
         tiny_cfg("lever", "sacgmm", final_eval_batch=-1)
 

@@ -9,8 +9,9 @@ base:
   sensor: true
   interactions: 20480
   final_eval_episodes: 100
-  # GPU speed (RESULTS.md, Table II's time): the 100 final / base-GMM episodes in one call, and a
-  # 10-episode evaluation every 2048 decisions (10 curve points) instead of 512.
+  # GPU speed (RESULTS.md, Table II's time): every evaluation in calls of 100 episodes (one
+  # compiled program; the 100 final / base-GMM ones in one call), and a 10-episode evaluation
+  # every 2048 decisions (10 curve points) instead of 512.
   final_eval_batch: 100
   eval_every: 2048
 axes:

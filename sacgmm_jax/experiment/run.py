@@ -121,8 +121,8 @@ def in_calls(call, episodes: int, batch: int) -> tuple[np.ndarray, np.ndarray]:
 def _evaluate(program: trainer.Program, agent_state, key, episodes: int, base: bool = False,
               batch: int | None = None) -> dict:
     """Success rate and mean return over `episodes`, episode i on key fold_in(key, i), in calls
-    of `batch` episodes (default eval_episodes): the batch size changes no episode."""
-    batch = batch or program.cfg.eval_episodes
+    of `batch` episodes (default eval_batch): the batch size changes no episode."""
+    batch = batch or program.cfg.eval_batch
     agent_state = distributed.local(agent_state)  # evaluation is process-local
     succ, ret = in_calls(lambda first: jax.device_get(
         program.evaluate(agent_state, episode_keys(key, first, batch), base)), episodes, batch)
@@ -240,8 +240,8 @@ class SingleRun:
     def eval_key(self, decisions: int) -> jax.Array:
         return jax.random.fold_in(self._k_eval, decisions)
 
-    def evaluate(self, ts, key, episodes: int, base: bool = False, batch: int | None = None) -> list[dict]:
-        return [_evaluate(self.program, ts.agent, key, episodes, base=base, batch=batch)]
+    def evaluate(self, ts, key, episodes: int, base: bool = False) -> list[dict]:
+        return [_evaluate(self.program, ts.agent, key, episodes, base=base)]
 
     def keep_best(self, ts, records: list[dict]):
         return ts.replace(**self.program.keep_best(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent,
@@ -415,7 +415,7 @@ def _run(cfg: trainer.TrainConfig, out: Path, resume: bool, progress: bool, prog
     else:
         if program.add_demos is not None:
             ts = program.add_demos(ts, k_demo)
-        base = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
+        base = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes, base=True)
         records.append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base})
     n_devices = env_devices(cfg.num_envs, devices)
     ts, chunk = _sharded(program, ts, n_devices)
@@ -468,11 +468,11 @@ def _run(cfg: trainer.TrainConfig, out: Path, resume: bool, progress: bool, prog
         return {"stopped_early": True, "decisions": int(ts.decisions)}
 
     final = _evaluate(program, ts.agent, k_final, cfg.final_eval_episodes,
-                      base=not program.spec.learns, batch=cfg.final_batch)
+                      base=not program.spec.learns)
     selected = None
     if program.spec.learns:
         selected = selected_record(
-            lambda: _evaluate(program, trainer.best_agent(ts), k_final, cfg.final_eval_episodes, batch=cfg.final_batch),
+            lambda: _evaluate(program, trainer.best_agent(ts), k_final, cfg.final_eval_episodes),
             final, int(ts.decisions), int(ts.best_decisions), float(ts.best_success))
     base = next(r for r in records if r["kind"] == "baseline")
     summary = {

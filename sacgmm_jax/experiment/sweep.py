@@ -170,10 +170,8 @@ class _Batched:
                 ts = program.add_demos(ts, k_demo)
             return ts, {"eval": k_eval, "final": k_final}
 
-        def evaluate(batch):
-            def one(agent, key, first, base, settings):
-                return program.evaluate(agent, run_lib.episode_keys(key, first, batch), base, settings)
-            return _Ahead(jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, 0)), **out))
+        def one(agent, key, first, base, settings):
+            return program.evaluate(agent, run_lib.episode_keys(key, first, program.cfg.eval_batch), base, settings)
 
         self.start = _Ahead(jax.jit(jax.vmap(start), **out))
         # learn is one flag for all runs (unbatched), so the chunk's cond stays a branch.
@@ -181,7 +179,8 @@ class _Batched:
         self.fold = _Ahead(jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)), **out))
         self.keep_best = _Ahead(jax.jit(jax.vmap(program.keep_best), **out))
         cfg = program.cfg
-        self._evaluate = {b: evaluate(b) for b in {cfg.eval_episodes, cfg.final_batch}}
+        # every evaluation (final, base-GMM, periodic) in calls of eval_batch: one compiled program
+        self._evaluate = _Ahead(jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, 0)), **out))
 
     def compile_ahead(self, size: int) -> None:
         """Compile every program a group of `size` runs calls (start, chunk, evaluations, key
@@ -203,20 +202,16 @@ class _Batched:
             self.fold.compile(keys["eval"], 0)
             self.keep_best.compile(ts.best_policy, ts.best_success, ts.best_decisions, ts.agent, ts.decisions,
                                    ts.best_success)
-        for evaluate in self._evaluate.values():
-            evaluate.compile(ts.agent, keys["eval"], 0, True, ts.settings)
+        self._evaluate.compile(ts.agent, keys["eval"], 0, True, ts.settings)
 
     def put(self, tree):
         """Host arrays with a leading run axis, as global arrays sharded over the mesh."""
         return distributed.to_global(tree, jax.tree.map(lambda _: self.sharding, tree))
 
-    def evaluate(self, agent, key, episodes: int, settings, base: bool = False,
-                 batch: int | None = None) -> list[dict]:
-        """run._evaluate for every run: the same episode keys, in calls of `batch` episodes."""
-        batch = batch or self.program.cfg.eval_episodes
-        call = self._evaluate[batch]
-        succ, ret = run_lib.in_calls(lambda first: distributed.fetch(call(agent, key, first, base, settings)),
-                                     episodes, batch)
+    def evaluate(self, agent, key, episodes: int, settings, base: bool = False) -> list[dict]:
+        """run._evaluate for every run: the same episode keys, in calls of eval_batch episodes."""
+        succ, ret = run_lib.in_calls(lambda first: distributed.fetch(self._evaluate(agent, key, first, base, settings)),
+                                     episodes, self.program.cfg.eval_batch)
         return [run_lib.eval_record(s, r) for s, r in zip(succ, ret)]
 
 
@@ -237,8 +232,8 @@ class _Group:
     def eval_key(self, decisions: int):
         return self.batched.fold(self.keys["eval"], decisions)
 
-    def evaluate(self, ts, key, episodes: int, base: bool = False, batch: int | None = None) -> list[dict]:
-        return self.batched.evaluate(ts.agent, key, episodes, ts.settings, base=base, batch=batch)
+    def evaluate(self, ts, key, episodes: int, base: bool = False) -> list[dict]:
+        return self.batched.evaluate(ts.agent, key, episodes, ts.settings, base=base)
 
     def keep_best(self, ts, records: list[dict]):
         success = self.batched.put(np.array([r["success"] for r in records], np.float32))  # padded runs too
@@ -261,7 +256,7 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
     del settings
     group = _Group(batched, len(runs), keys)
     records: list[list[dict]] = [[] for _ in runs]
-    base = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=True, batch=cfg.final_batch)
+    base = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=True)
     for i in range(len(runs)):
         records[i].append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base[i]})
 
@@ -274,15 +269,13 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
     if stopped:
         return False
     decisions = int(distributed.fetch(ts.decisions)[0])
-    final = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=not program.spec.learns,
-                           batch=cfg.final_batch)
+    final = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=not program.spec.learns)
     selected = [None] * len(runs)
     if program.spec.learns:
         best_decisions, best_success = distributed.fetch((ts.best_decisions, ts.best_success))
         best = None   # every run's best-evaluated policy in one evaluation, where one is not its last
         if any(int(b) != decisions for b in best_decisions[:len(runs)]):
-            best = group.evaluate(ts.replace(agent=trainer.best_agent(ts)), keys["final"], cfg.final_eval_episodes,
-                                  batch=cfg.final_batch)
+            best = group.evaluate(ts.replace(agent=trainer.best_agent(ts)), keys["final"], cfg.final_eval_episodes)
         selected = [run_lib.selected_record(lambda i=i: best[i], final[i], decisions, int(best_decisions[i]),
                                             float(best_success[i])) for i in range(len(runs))]
     env_steps = distributed.fetch(ts.env_steps)
@@ -379,7 +372,7 @@ def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Calla
             lock.release()
 
 
-def _write_timing(out: Path, wall_s: float, cells: dict[str, dict]) -> None:
+def _write_timing(out: Path, wall_s: float, cells: dict[str, dict], cut: str | None = None) -> None:
     """Add this sweep call's wall time and its cells' build and run times to out/timing.json,
     which sums the calls that made the sweep (a sweep split over calls or machines):
     {"device", "wall_s" (sum over calls), "cells": {cell: {"build_s", "run_s"}}, "calls": [...]}.
@@ -387,7 +380,9 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict]) -> None:
     done while the cell before it ran except for a call's first cell. cells[c]["runs"]: the runs
     it ran. A call only runs runs that are not finished on disk, so an earlier call's entry for a
     cell that shares a run with this call's (or names no runs) timed runs since deleted: it is
-    marked "superseded" and left out of the sums, and so is the wall of a call left with none."""
+    marked "superseded" and left out of the sums, and so is the wall of a call left with none.
+    cut: why the call ended before its last cell (its wall then counts up to that moment, the
+    cell it cut included)."""
     path = out / "timing.json"
     old = json.loads(path.read_text()) if path.is_file() else {"calls": []}
     device = f"{jax.device_count()} x {jax.devices()[0].device_kind}"
@@ -396,7 +391,8 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict]) -> None:
             if name in cells and ("runs" not in t or set(t["runs"]) & set(cells[name].get("runs", ()))):
                 t["superseded"] = True
     calls = old["calls"] + [{"device": device, "wall_s": wall_s, "cells": cells,
-                             "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}]
+                             "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+                             **({"cut": cut} if cut else {})}]
     merged, live = {}, []
     for c in calls:
         kept = {n: t for n, t in c["cells"].items() if not t.get("superseded")}
@@ -466,7 +462,8 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
     timed: dict[str, dict] = {}   # cell -> its build and run time in this call (timing.json)
     # build_ahead cells ahead: their programs are built and compiled (host work) while the
     # current cell runs, a cell's build starting as the cell build_ahead before it starts to run.
-    with ThreadPoolExecutor(max_workers=build_ahead) as ahead:
+    ahead = ThreadPoolExecutor(max_workers=build_ahead)
+    try:
         built = [ahead.submit(build, *todo[k]) for k in range(min(build_ahead, len(todo)))]
         for k, (cell, runs) in enumerate(todo):
             if bar is not None:
@@ -491,6 +488,12 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
                 break
             timed[cell.name] = {"build_s": batched.build_s, "run_s": time.perf_counter() - t_run,
                                 "runs": sorted(r.name for r in runs)}
+    except BaseException as e:   # a SIGTERM (sweep.py), Ctrl-C or an error: the cells it finished keep their times
+        ahead.shutdown(wait=False, cancel_futures=True)   # a build compiling now is not waited for
+        if timed and distributed.is_main():
+            _write_timing(out, time.perf_counter() - t_call, timed, cut=f"{type(e).__name__}: {e}".rstrip(": "))
+        raise
+    ahead.shutdown()
     if bar is not None:
         bar.close()
     if not stopped and distributed.is_main():

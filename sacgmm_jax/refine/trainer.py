@@ -68,8 +68,9 @@ class TrainConfig:
     eval_every: int = 512          # decisions between evaluations
     eval_episodes: int = 10
     final_eval_episodes: int = 100
-    # Episodes per compiled call of the final and base-GMM evaluations; 0 = eval_episodes. High
-    # on a GPU, where a batch costs its step latency; low on the CPU, where XLA deadlocks on
+    # Episodes per compiled call of every evaluation (final, base-GMM and periodic: one compiled
+    # program; a periodic one runs a call and keeps its first eval_episodes); 0 = eval_episodes.
+    # High on a GPU, where a batch costs its step latency; low on the CPU, where XLA deadlocks on
     # large batches (BENCHMARKS.md, "Evaluation batches").
     final_eval_batch: int = 0
     checkpoint_every: int = 2048   # decisions between checkpoints
@@ -138,8 +139,8 @@ class TrainConfig:
             raise ValueError(f"buffer_capacity ({self.buffer_capacity}) must hold one iteration ({self.num_envs})")
 
     @property
-    def final_batch(self) -> int:
-        """Episodes per call of the final / base-GMM evaluations."""
+    def eval_batch(self) -> int:
+        """Episodes per call of every evaluation: one batch size, so one compiled program."""
         return min(self.final_eval_batch or self.eval_episodes, self.final_eval_episodes)
 
     @property
