@@ -22,9 +22,18 @@ from=${SWEEP_FROM:-results/$name}
 # holds the calls made since), so only what it lacks is copied in.
 [ "$from" != none ] && [ -d "$from" ] && cp -rn "$from/." "$work/"
 start=$SECONDS
-timeout "${SWEEP_TIMEOUT:-560}" python sweep.py "$spec" --out "$work" "$@" 2> "${OUT:-/tmp}/sweep_${name}_stderr.log"
+log=${OUT:-/tmp}/sweep_${name}_stderr.log
+# JAX's compile log: each program's tracing and compile time, and whether the kept compiled
+# programs (<cache_dir>/xla) served it, go to sweep_<name>_compiles.txt (the builds' share of a
+# sweep's wall is what the GPU figures leave open).
+JAX_LOG_COMPILES=1 timeout "${SWEEP_TIMEOUT:-560}" python sweep.py "$spec" --out "$work" "$@" 2> "$log.all"
 echo "sweep rc=$? after $((SECONDS - start)) s"
-tr '\r' '\n' < "${OUT:-/tmp}/sweep_${name}_stderr.log" | grep -v -i warp | grep -v '^$' | tail -n 3
+tr '\r' '\n' < "$log.all" > "$log.lines" && rm -f "$log.all"   # the progress bar's updates, one a line
+grep -E "^WARNING:[0-9-]+ [0-9:,]+:jax.*(Finished (tracing|jaxpr|XLA compilation)|cache hit)" "$log.lines" \
+  | awk '!/Finished/ || $(NF-1) + 0 >= 0.5' | cut -c1-300 > "${OUT:-/tmp}/sweep_${name}_compiles.txt"
+grep -v "^WARNING:" "$log.lines" | grep -v '^$' > "$log"; rm -f "$log.lines"
+grep -v -i warp "$log" | tail -n 3
+grep -c "cache hit" "${OUT:-/tmp}/sweep_${name}_compiles.txt" | sed 's/^/persistent cache hits: /'
 tar czf "${OUT:-/tmp}/sweep_$name.tgz" -C "$work" .
 for f in "$work"/cells/*/summary.json; do
   python -c "import json, sys; s = json.load(open(sys.argv[1])); print(s['cell'], s['done'], '/', s['of'], 'mean', s['mean_success'])" "$f"
