@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# warp-lang for a device call that carries at most 64 MiB with the working tree (~28 MiB): the
+# warp-lang for a device call that carries at most 64 MiB with the working tree (~23 MiB since 2026-12-25): the
 # wheel (~150 MB) repacked as one tar.xz of its installed tree (~101 MB for 1.20.1) and split into
 # three parts, .wp1/ .wp2/ .wp3/ (ignored by git), that calls to the same warm machine carry one
 # after the other (each call's own work beside it). PART_MB="34 34" cuts the first two parts at
