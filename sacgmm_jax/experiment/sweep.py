@@ -353,8 +353,8 @@ def run_sweep(spec: sweep_spec.SweepSpec, out_dir: str | Path, *, prepare: Calla
     one (to test resuming). compile_ahead: compile each cell's programs for its group size while
     the cell before it runs (False: each program compiles at its first call, as jit does).
     build_ahead: how many cells are built (and compiled) at once, in threads, ahead of the one
-    running; more than 1 takes a long build off the critical path where the cells before it run
-    shorter than it builds (the same records either way).
+    running (the same records either way); builds at once share Python's lock, and on an H200
+    each took 2-3.6 times its time alone (BENCHMARKS.md, "Sweeps"), so 1 is the default.
     reuse: other sweeps' output directories whose finished runs with the same config are copied
     in instead of run again (counted as skipped).
     Returns {"cells": n, "runs": n, "skipped": runs already done, "wall_s": s, "stopped": bool}.
