@@ -64,12 +64,11 @@ def _yaml_value(text: str, what: str):
         raise ValueError(f"{what}: {text!r} is not a YAML value ({getattr(e, 'problem', None) or e})") from None
 
 
-class Terminated(BaseException):
-    """SIGTERM reached the sweep (a job's time limit, `timeout`)."""
-
-
 def _on_sigterm(signum, frame):
-    raise Terminated("SIGTERM")
+    from sacgmm_jax.experiment import sweep
+
+    if not sweep.stop_at_next_chunk():   # else the group training stops after its chunk, keeping its state
+        raise sweep.Terminated("SIGTERM")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,15 +109,15 @@ def main(argv: list[str] | None = None) -> int:
             cli.use_compile_cache(spec.base.get("cache_dir", TrainConfig.cache_dir))
         distributed.initialize_from_flags(args)
         out = args.out or f"results/{spec.name}"
-        # SIGTERM: the finished runs are on disk already; run_sweep adds this call's time of the
-        # cells it finished to timing.json, and the cut cell is run again by the next call.
+        # SIGTERM: the finished runs are on disk already; a group training keeps its state after
+        # its chunk (the next call goes on from it); run_sweep adds this call's times to timing.json.
         signal.signal(signal.SIGTERM, _on_sigterm)
         try:
             result = sweep.run_sweep(spec, out, progress=not args.no_progress, memory_limit=args.memory_limit,
                                      only=only, compile_ahead=args.compile_ahead, reuse=args.reuse,
                                      overwrite=args.overwrite, build_ahead=args.build_ahead,
                                      compile_workers=args.compile_workers)
-        except Terminated:
+        except sweep.Terminated:
             print(f"\nsweep {spec.name}: stopped by SIGTERM; its finished runs are in {out}/, their cells' times "
                   "in timing.json", file=sys.stderr, flush=True)
             sys.stdout.flush()

@@ -10,8 +10,9 @@
 # scene that sweep.py refuses, and a warm one goes on from its scratch directory's previous call;
 # done runs are skipped), writes to the scratch directory /tmp/sweep_<name>, and packs it as
 # $OUT/sweep_<name>.tgz (unpack into results/<name>/ here). To rerun a cell, delete it there first. The sweep
-# gets SWEEP_TIMEOUT seconds (default 560, inside a 10-minute call); a cell cut by the timeout
-# leaves nothing, the cells before it are in the tarball.
+# gets SWEEP_TIMEOUT seconds (default 540, inside a 10-minute call), then SIGTERM: a cell cut while
+# it trains keeps its state after its chunk (cells/<cell>/partial/), and the next call goes on from
+# there; one cut while it builds or evaluates starts again. 40 s after the SIGTERM it is killed.
 set -u
 spec=$1; shift
 # SWEEP_NAME: another name for the outputs (e.g. table2_warp for `--set physics=warp`).
@@ -29,7 +30,7 @@ log=${OUT:-/tmp}/sweep_${name}_stderr.log
 # sweep's wall is what the GPU figures leave open).
 xla=runs/cache/xla   # sweep.py's default cache_dir; the sweep's first line names the one it used
 echo "compiled programs kept before: $(ls "$xla" 2>/dev/null | wc -l) files"
-JAX_LOG_COMPILES=1 timeout "${SWEEP_TIMEOUT:-560}" python sweep.py "$spec" --out "$work" "$@" 2> "$log.all"
+JAX_LOG_COMPILES=1 timeout -k 40 "${SWEEP_TIMEOUT:-540}" python sweep.py "$spec" --out "$work" "$@" 2> "$log.all"
 echo "sweep rc=$? after $((SECONDS - start)) s"
 tr '\r' '\n' < "$log.all" > "$log.lines" && rm -f "$log.all"   # the progress bar's updates, one a line
 # JAX's log lines start "WARNING:<logger>:" (the GPU image) or "WARNING:<date> <time>:<logger>:<line>:"

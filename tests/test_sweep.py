@@ -157,6 +157,80 @@ def test_a_cut_call_keeps_the_times_of_the_cells_it_finished(point, tmp_path):
     assert sorted(t["cells"]) == ["agent-gmm", "agent-sacgmm"] and "cut" not in t["calls"][1]
 
 
+@pytest.mark.parametrize("at_chunk", [6, 4])
+def test_a_sigterm_mid_group_keeps_its_state_and_the_next_call_goes_on(swept, tmp_path, monkeypatch, at_chunk):
+    """sweep.py's SIGTERM handler, reached while a group trains (the second group's second chunk
+    of 4): the group stops after that chunk, keeps its state and records in cells/<cell>/partial/
+    and the call raises Terminated; the next call goes on from that decision (no baseline
+    evaluation, no chunk again) and writes the records the uncut sweep wrote; timing.json sums
+    both calls' parts of the cell. Reached in a group's last chunk (the first group's 4th), the
+    group finishes and writes its runs, then the call ends."""
+    import importlib.util
+    import signal
+
+    spec_dict = {**SPEC, "axes": {**SPEC["axes"], "agent": ["sacgmm"]}}
+    spec = sweep_spec.SweepSpec.from_dict(spec_dict)
+    cell = sweep_spec.expand(spec)[0]
+    need = memory.run_bytes(point_prepare()(cell.cfg))["total"]
+    limit = str(int(2.5 * need / memory.BUDGET_FRACTION))   # groups of 2, as `swept`'s
+    cli = importlib.util.spec_from_file_location("sweep_cli", ROOT / "sweep.py")
+    sweep_cli = importlib.util.module_from_spec(cli)
+    cli.loader.exec_module(sweep_cli)
+    chunks, evaluations, sent = [], [], []
+    chunk, evaluate = sweep._Group.chunk, sweep._Group.evaluate
+
+    def chunk_then_sigterm(self, ts, learn):
+        out = chunk(self, ts, learn)
+        chunks.append(int(jax.device_get(out[0].decisions)[0]))
+        if len(chunks) == at_chunk and not sent:   # in the first call only
+            sent.append(os.kill(os.getpid(), signal.SIGTERM))
+        return out
+
+    def counted_evaluate(self, ts, key, episodes, base=False):
+        evaluations.append(base)
+        return evaluate(self, ts, key, episodes, base)
+
+    monkeypatch.setattr(sweep._Group, "chunk", chunk_then_sigterm)
+    monkeypatch.setattr(sweep._Group, "evaluate", counted_evaluate)
+    before = signal.signal(signal.SIGTERM, sweep_cli._on_sigterm)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), pytest.raises(sweep.Terminated):
+            sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, memory_limit=limit)
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    partial = tmp_path / "cells" / cell.name / "partial"
+    done = sorted(p.parent.name for p in (tmp_path / "cells" / cell.name).glob("*/summary.json"))
+    assert done == sorted(r.name for r in cell.runs[:2])   # the first group finished before the signal
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert t["calls"][0]["cut"] == "Terminated: SIGTERM" and cell.name in t["calls"][0]["cells"]
+    if at_chunk == 4:
+        assert not partial.exists() and "kept_at" not in t["calls"][0]["cells"][cell.name]
+        chunks.clear(), evaluations.clear()
+        with contextlib.redirect_stdout(io.StringIO()):
+            sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, memory_limit=limit)
+        assert chunks == [2, 4, 6, 8] and evaluations.count(True) == 1   # the second group, from the start
+        for r in cell.runs:
+            assert_same_records(records(tmp_path / "cells" / cell.name / r.name),
+                                records(swept["out"] / "cells" / cell.name / r.name))
+        return
+    meta = json.loads((partial / "meta.json").read_text())
+    assert meta["decisions"] == 4 and meta["runs"] == [r.name for r in cell.runs[2:]] and meta["size"] == 2
+    assert t["calls"][0]["cells"][cell.name]["kept_at"] == 4
+    chunks.clear(), evaluations.clear()
+    with contextlib.redirect_stdout(io.StringIO()):
+        sweep.run_sweep(spec, tmp_path, prepare=point_prepare(), progress=False, memory_limit=limit)
+    assert chunks == [6, 8] and evaluations.count(True) == 0   # from decision 4 on; the base evaluation kept
+    assert not partial.exists()
+    for r in cell.runs:
+        assert_same_records(records(tmp_path / "cells" / cell.name / r.name),
+                            records(swept["out"] / "cells" / cell.name / r.name))
+    t = json.loads((tmp_path / "timing.json").read_text())
+    first, second = (c["cells"][cell.name] for c in t["calls"])
+    assert first.get("continued") and second["continued_from"] == 4 and not first.get("superseded")
+    assert t["cells"][cell.name]["run_s"] == pytest.approx(first["run_s"] + second["run_s"])
+    assert t["wall_s"] == pytest.approx(t["calls"][0]["wall_s"] + t["calls"][1]["wall_s"])
+
+
 def test_timing_drops_the_times_of_rerun_runs(tmp_path):
     """A later call that runs a run an earlier call timed (deleted since, so run again) replaces
     that cell's earlier times; runs of one cell split over calls add up; an entry that names no

@@ -253,7 +253,8 @@ COUNTS = ("decisions", "env_steps", "episodes", "successes")
 
 def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[[int, dict], None],
                after_chunk: Callable[[object, int, int], bool] | None = None,
-               on_diverged: Callable[[int, str], None] | None = None) -> tuple[object, list[str | None], bool]:
+               on_diverged: Callable[[int, str], None] | None = None,
+               diverged: list[str | None] | None = None) -> tuple[object, list[str | None], bool]:
     """The host loop of one run or of a sweep's vmapped group: chunk -> records -> evaluation ->
     NaN check, until `cfg.interactions` decisions.
 
@@ -262,10 +263,11 @@ def train_loop(group, ts, cfg: trainer.TrainConfig, learns: bool, log: Callable[
     evaluate(ts, key, episodes) -> n records; keep_best(ts, records) -> ts with each run's best
     evaluated policy kept (trainer.keep_best). log(i, record) gets run i's records until it
     diverges; on_diverged(i, message) is told when it does (a single run raises there, before
-    its state moves on). after_chunk(ts, before, now) -> True stops the loop early.
+    its state moves on). after_chunk(ts, before, now) -> True stops the loop early. diverged: why
+    each run diverged before `ts` (a group resumed by the sweep), default none did.
     Returns (ts, why each run diverged or None, stopped early).
     """
-    diverged: list[str | None] = [None] * group.n
+    diverged = [None] * group.n if diverged is None else list(diverged)
     counts = group.counts(ts)
     decisions, steps_before = int(counts["decisions"][0]), counts["env_steps"]
     while learns and decisions < cfg.interactions:

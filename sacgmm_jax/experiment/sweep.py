@@ -12,8 +12,11 @@ Under out_dir:
   cells/<cell>/summary.json          the cell's runs and their final success rates
   table.md, curves.png               tables.py (curves_episodes.png for the `curve` layout)
   timing.json                        each call's wall time and its cells' build and run times, summed
+  cells/<cell>/partial/              a group stopped mid-run (SIGTERM): its state and records so far
 A run is done once its summary.json exists; running the spec again into the same out_dir skips
-done runs, so an interrupted sweep resumes where it stopped (the interrupted group restarts).
+done runs, so an interrupted sweep resumes where it stopped. A group that SIGTERM stops while it
+trains keeps its state after the chunk it is in and goes on from there (the same records as an
+uncut run); a group stopped otherwise restarts.
 """
 from __future__ import annotations
 
@@ -35,13 +38,30 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 import envs
 
 from sacgmm_jax.experiment import config as config_lib
-from sacgmm_jax.experiment import cli, compile_workers as compile_workers_lib
+from sacgmm_jax.experiment import checkpoint, cli, compile_workers as compile_workers_lib
 from sacgmm_jax.experiment import distributed, memory, run as run_lib, rundir, sweep_spec, tables
 from sacgmm_jax.refine import settings as settings_lib, trainer
 
 
 # What a sweep writes into its output directory (rundir.claim protects them).
 OUTPUTS = ("spec.yaml", "cells", "table.md", "curves.png", "curves_episodes.png", "timing.json")
+
+
+class Terminated(BaseException):
+    """SIGTERM reached the sweep (a job's time limit, `timeout`)."""
+
+
+_stop = {"training": False, "asked": False}   # set by stop_at_next_chunk, read by the group training now
+
+
+def stop_at_next_chunk() -> bool:
+    """For a SIGTERM handler: True if a group is training, which then stops after its chunk, keeps
+    its state in cells/<cell>/partial/ and raises Terminated; False if none is (or it was asked
+    already): the caller stops at once."""
+    if not _stop["training"] or _stop["asked"]:
+        return False
+    _stop["asked"] = True
+    return True
 
 
 def _run_dir(out: Path, cell: sweep_spec.Cell, r: sweep_spec.Run) -> Path:
@@ -258,10 +278,47 @@ class _Group:
                                                    ts.decisions, success))
 
 
+def _partial_dir(out: Path, cell: sweep_spec.Cell) -> Path:
+    return out / "cells" / cell.name / "partial"
+
+
+def _keep_partial(d: Path, ts, runs: list[sweep_spec.Run], size: int, decisions: int, part: dict) -> None:
+    """Write a stopped group's state (orbax, as train.py's checkpoints) and, last, meta.json, the
+    marker: its runs, group size, decisions, records so far, base evaluation, divergences, run time."""
+    shutil.rmtree(d, ignore_errors=True)
+    checkpoint.save(checkpoint.manager(d / "state", max_to_keep=1), decisions, ts)
+    with distributed.atomic_write(d / "meta.json", "w") as f:
+        f.write(json.dumps({"runs": [r.name for r in runs], "size": size, "decisions": decisions, **part}))
+
+
+def _resume_partial(d: Path, template, runs: list[sweep_spec.Run], size: int):
+    """(state on the template's devices, meta) of the group kept in `d`, if it holds these runs at
+    this group size and reads back; else None (a partial state of other runs is left for its own)."""
+    try:
+        meta = json.loads((d / "meta.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if meta.get("runs") != [r.name for r in runs] or meta.get("size") != size:
+        return None
+    try:
+        _, state = checkpoint.restore_latest(checkpoint.manager(d / "state", max_to_keep=1), template)
+    except Exception as e:   # none there (a TypeError on unpacking None), unreadable, or orbax's own error
+        print(f"{d}: the kept state does not read back ({type(e).__name__}: {e}); the group starts again",
+              file=sys.stderr)
+        return None
+    # the template's dtypes and shardings, so that the chunk's ahead-compiled program takes it
+    state = jax.tree.map(lambda x, t: jax.device_put(jax.numpy.asarray(x, t.dtype), t.sharding)
+                         if not distributed.is_key(t) else jax.device_put(x, t.sharding), state, template)
+    return state, meta
+
+
 def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.Run], size: int, out: Path,
-               tick: Callable[[int], None], stop: Callable[[], bool]) -> bool:
+               tick: Callable[..., None], stop: Callable[[], bool], timed: dict | None = None) -> bool:
     """Train `runs` (padded to `size` with copies of the last) as one vmapped batch and write their
-    outputs; False if `stop()` ended it early (nothing written)."""
+    outputs; False if `stop()` ended it early (nothing written but, where a SIGTERM asked for it
+    (stop_at_next_chunk), the group's state in cells/<cell>/partial/, which the next call resumes;
+    timed then gets "kept_at": decisions; one that resumes, "continued_from"; one that finishes,
+    "groups_done" + 1). A SIGTERM in its last chunk: the runs are written, then Terminated."""
     program, cfg = batched.program, cell.cfg
     t_start = time.perf_counter()
     padded = runs + [runs[-1]] * (size - len(runs))
@@ -272,18 +329,43 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
     # the input arrays back as ts.settings, so `settings` itself can be gone.
     del settings
     group = _Group(batched, len(runs), keys)
-    records: list[list[dict]] = [[] for _ in runs]
-    base = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=True)
-    for i in range(len(runs)):
-        records[i].append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base[i]})
+    partial = _partial_dir(out, cell)
+    kept = _resume_partial(partial, ts, runs, size) if program.spec.learns and jax.process_count() == 1 else None
+    if kept is not None:
+        ts, meta = kept
+        records, base, diverged, run_s = meta["records"], meta["base"], meta["diverged"], meta["run_s"]
+        tick(meta["decisions"] * len(runs), chunk=False)
+        if timed is not None:
+            timed["continued_from"] = meta["decisions"]
+    else:
+        records, diverged, run_s = [[] for _ in runs], None, 0.0
+        base = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=True)
+        for i in range(len(runs)):
+            records[i].append({"kind": "baseline", "decisions": 0, "env_steps": 0, **base[i]})
 
     def after_chunk(_, before: int, now: int) -> bool:
         tick((now - before) * len(runs))
-        return stop()
+        return stop() or (_stop["asked"] and now < cfg.interactions)   # after the last chunk: finish the group
 
-    ts, diverged, stopped = run_lib.train_loop(group, ts, cfg, program.spec.learns,
-                                               lambda i, record: records[i].append(record), after_chunk)
+    _stop["training"] = True
+    try:
+        ts, diverged, stopped = run_lib.train_loop(group, ts, cfg, program.spec.learns,
+                                                   lambda i, record: records[i].append(record), after_chunk,
+                                                   diverged=diverged)
+    finally:
+        _stop["training"] = False
     if stopped:
+        if _stop["asked"]:
+            if distributed.is_main() and jax.process_count() == 1:
+                decisions = int(distributed.fetch(ts.decisions)[0])
+                _keep_partial(partial, ts, runs, size, decisions,
+                              {"records": records, "base": base, "diverged": diverged,
+                               "run_s": run_s + time.perf_counter() - t_start})
+                if timed is not None:
+                    timed["kept_at"] = decisions
+                print(f"\ncell {cell.name}: stopped at decision {decisions} of {cfg.interactions}; its state "
+                      f"is kept in {partial}/ for the next call", file=sys.stderr, flush=True)
+            raise Terminated("SIGTERM")
         return False
     decisions = int(distributed.fetch(ts.decisions)[0])
     final = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=not program.spec.learns)
@@ -296,12 +378,18 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
         selected = [run_lib.selected_record(lambda i=i: best[i], final[i], decisions, int(best_decisions[i]),
                                             float(best_success[i])) for i in range(len(runs))]
     env_steps = distributed.fetch(ts.env_steps)
-    wall_s = time.perf_counter() - t_start
+    wall_s = run_s + time.perf_counter() - t_start
     if distributed.is_main():
         for i, r in enumerate(runs):
             _write_run(_run_dir(out, cell, r), r, records[i], final[i], base[i], decisions,
                        int(env_steps[i]), wall_s, batched.build_s, diverged[i], runs[0].name, len(runs),
                        selected[i])
+        if kept is not None:
+            shutil.rmtree(partial, ignore_errors=True)
+    if timed is not None:
+        timed["groups_done"] = timed.get("groups_done", 0) + 1
+    if _stop["asked"]:   # a SIGTERM in the group's last chunk: its runs are written, the call ends
+        raise Terminated("SIGTERM")
     if not program.spec.learns:
         tick(len(runs))
     return True
@@ -399,7 +487,10 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict], cut: str | N
     done while the cell before it ran except for a call's first cell. cells[c]["runs"]: the runs
     it ran. A call only runs runs that are not finished on disk, so an earlier call's entry for a
     cell that shares a run with this call's (or names no runs) timed runs since deleted: it is
-    marked "superseded" and left out of the sums, and so is the wall of a call left with none.
+    marked "superseded" and left out of the sums, and so is the wall of a call left with none;
+    unless the entry kept its state at decision d (its "kept_at") and this call's went on from
+    there ("continued_from" d): then it is the first part of the same runs, marked "continued",
+    and summed (and so are the entries it continued).
     cut: why the call ended before its last cell (its wall then counts up to that moment, the
     cell it cut included)."""
     path = out / "timing.json"
@@ -408,7 +499,11 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict], cut: str | N
     for c in old["calls"]:
         for name, t in c["cells"].items():
             if name in cells and ("runs" not in t or set(t["runs"]) & set(cells[name].get("runs", ()))):
-                t["superseded"] = True
+                going_on = cells[name].get("continued_from")
+                if going_on is not None and (t.get("continued") or t.get("kept_at") == going_on):
+                    t["continued"] = True   # the part of the runs that this call went on with
+                else:
+                    t["superseded"] = True
     calls = old["calls"] + [{"device": device, "wall_s": wall_s, "cells": cells,
                              "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
                              **({"cut": cut} if cut else {})}]
@@ -425,6 +520,13 @@ def _write_timing(out: Path, wall_s: float, cells: dict[str, dict], cut: str | N
               "wall_s": sum(c["wall_s"] for c in live), "cells": merged, "calls": calls}
     with distributed.atomic_write(path, "w") as f:
         f.write(json.dumps(timing, indent=2))
+
+
+def _cell_time(batched: _Batched, t_run: float, runs: list[sweep_spec.Run], marks: dict) -> dict:
+    """A cell's entry in this call's timing.json: its build and run time, the runs it ran, and
+    where it kept or resumed a group's state (_run_group's marks)."""
+    return {"build_s": batched.build_s, "run_s": time.perf_counter() - t_run, "runs": sorted(r.name for r in runs),
+            **{k: marks[k] for k in ("kept_at", "continued_from") if k in marks}}
 
 
 def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chunks, only, compile_ahead,
@@ -456,8 +558,8 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
         bar = tqdm(total=total, initial=done, unit="dec", dynamic_ncols=True, desc=spec.name)
     chunks = {"n": 0}
 
-    def tick(n: int) -> None:
-        chunks["n"] += 1
+    def tick(n: int, chunk: bool = True) -> None:
+        chunks["n"] += chunk
         if bar is not None:
             bar.update(n)
 
@@ -465,6 +567,7 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
         return stop_after_chunks is not None and chunks["n"] >= stop_after_chunks
 
     t0, stopped = time.perf_counter(), False
+    _stop.update(training=False, asked=False)
     todo = [(c, r) for c, r in pending if r]
     # Other processes compile the cells after the first into the persistent cache (compile_workers.py);
     # a cell's build here waits for its worker, then loads its programs from the cache.
@@ -497,17 +600,25 @@ def _run_sweep(spec, out: Path, prepare, progress, memory_limit, stop_after_chun
                 print(f"sweep {spec.name}: cell {cell.name}: {len(runs)} runs x {memory.fmt(need['total'])} "
                       f"(buffer {memory.fmt(need['buffer'])}) exceed {memory.fmt(per_device)} x {jax.device_count()} "
                       f"device(s) ({source}); running {len(groups)} groups of {size}")
-            t_run = time.perf_counter()
-            for group in groups:
-                if not _run_group(batched, cell, group, size, out, tick, stop):
-                    stopped = True
-                    break
+            t_run, marks = time.perf_counter(), {}
+            try:
+                for group in groups:
+                    if not _run_group(batched, cell, group, size, out, tick, stop, marks):
+                        stopped = True
+                        break
+            except Terminated:
+                if "kept_at" in marks or "groups_done" in marks:   # this call's part of the cell
+                    timed[cell.name] = _cell_time(batched, t_run, runs, marks)
+                    if distributed.is_main():
+                        _write_cell_summary(out, cell)
+                raise
             if distributed.is_main():
                 _write_cell_summary(out, cell)
+                if not stopped:
+                    shutil.rmtree(_partial_dir(out, cell), ignore_errors=True)   # one of other runs, if any
             if stopped:
                 break
-            timed[cell.name] = {"build_s": batched.build_s, "run_s": time.perf_counter() - t_run,
-                                "runs": sorted(r.name for r in runs)}
+            timed[cell.name] = _cell_time(batched, t_run, runs, marks)
     except BaseException as e:   # a SIGTERM (sweep.py), Ctrl-C or an error: the cells it finished keep their times
         ahead.shutdown(wait=False, cancel_futures=True)   # a build compiling now is not waited for
         workers.close()
