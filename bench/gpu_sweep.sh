@@ -12,7 +12,8 @@
 # $OUT/sweep_<name>.tgz (unpack into results/<name>/ here). To rerun a cell, delete it there first. The sweep
 # gets SWEEP_TIMEOUT seconds (default 540, inside a 10-minute call), then SIGTERM: a cell cut while
 # it trains keeps its state after its chunk (cells/<cell>/partial/), and the next call goes on from
-# there; one cut while it builds or evaluates starts again. 40 s after the SIGTERM it is killed.
+# there (on this machine: the state is not in the tarball); one cut while it builds or evaluates
+# starts again. 40 s after the SIGTERM it is killed.
 set -u
 spec=$1; shift
 # SWEEP_NAME: another name for the outputs (e.g. table2_warp for `--set physics=warp`).
@@ -44,7 +45,10 @@ grep -v -i warp "$log" | tail -n 3
 grep -c "cache hit" "${OUT:-/tmp}/sweep_${name}_compiles.txt" | sed 's/^/persistent cache hits: /'
 grep -m1 "compile cache:" "$log"
 echo "compiled programs kept after: $(ls "$xla" 2>/dev/null | wc -l) files, $(du -sh "$xla" 2>/dev/null | cut -f1)"
-tar czf "${OUT:-/tmp}/sweep_$name.tgz" -C "$work" .
+# A kept group's state (cells/*/partial/, GiBs with images in its buffer) stays in the scratch directory
+# for the next call on this machine: a file back from a call holds at most 16 MiB.
+tar czf "${OUT:-/tmp}/sweep_$name.tgz" --exclude='./cells/*/partial' -C "$work" .
+ls -l "${OUT:-/tmp}/sweep_$name.tgz" | awk '{print "tarball:", $5, "bytes"}'
 for f in "$work"/cells/*/summary.json; do
   python -c "import json, sys; s = json.load(open(sys.argv[1])); print(s['cell'], s['done'], '/', s['of'], 'mean', s['mean_success'])" "$f"
 done

@@ -363,8 +363,9 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
                                "run_s": run_s + time.perf_counter() - t_start})
                 if timed is not None:
                     timed["kept_at"] = decisions
+                size_b = sum(x.nbytes for x in jax.tree.leaves(ts) if hasattr(x, "nbytes"))
                 print(f"\ncell {cell.name}: stopped at decision {decisions} of {cfg.interactions}; its state "
-                      f"is kept in {partial}/ for the next call", file=sys.stderr, flush=True)
+                      f"({memory.fmt(size_b)}) is kept in {partial}/ for the next call", file=sys.stderr, flush=True)
             raise Terminated("SIGTERM")
         return False
     decisions = int(distributed.fetch(ts.decisions)[0])
