@@ -1,0 +1,80 @@
+env: lever
+agent: sacgmm
+seed: 0
+num_envs: 64
+interactions: 20480
+window: 32
+updates_per_iteration: 16
+warmup: 256
+buffer_capacity: 8192
+chunk_iterations: 4
+eval_every: 2048
+eval_episodes: 10
+final_eval_episodes: 100
+final_eval_batch: 100
+checkpoint_every: 2048
+residual_scale: 0.3
+demo_episodes: 20
+noise: 0.01
+sensor: false
+reward: sparse
+reward_scale: 100.0
+episode_steps: 300
+image_size: 64
+camera_fovy: 0.0
+physics: jax
+time_aware: true
+sac:
+  hidden:
+  - 256
+  - 256
+  activation: relu
+  critic_layer_norm: true
+  normalize_state: true
+  log_std_min: -20.0
+  log_std_max: 2.0
+  batch_size: 256
+  latent_dim: 16
+  encoder_features:
+  - 16
+  - 32
+  - 64
+  encoder_patches:
+  - 2
+  - 2
+  - 2
+  spatial_softmax: true
+  target_entropy: null
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  alpha_lr: 0.0003
+  ae_lr: 0.001
+  gamma: 0.99
+  tau: 0.005
+  init_alpha: 0.1
+  lambda_z: 1.0e-06
+  decoder_weight_decay: 1.0e-07
+  state_prediction: 0.0
+delta:
+  adapt_priors: true
+  adapt_means: true
+  adapt_covs: true
+  prior_scale: 0.1
+  mean_scale: 0.01
+  cov_scale: 0.1
+  cov_mode: scale
+  adapt_attractor: true
+  attractor_scale: 0.02
+  stable: true
+skill:
+  n_components: 3
+  objective: mse
+  eps: 0.05
+  max_iter: 300
+  subsample: 2
+  n_demos: 20
+  demo_seed: 0
+  fit_restarts: 5
+demos: ''
+demo_tolerance: 0.1
+cache_dir: runs/cache
