@@ -157,14 +157,14 @@ def test_a_cut_call_keeps_the_times_of_the_cells_it_finished(point, tmp_path):
     assert sorted(t["cells"]) == ["agent-gmm", "agent-sacgmm"] and "cut" not in t["calls"][1]
 
 
-@pytest.mark.parametrize("at_chunk", [6, 4])
+@pytest.mark.parametrize("at_chunk", [6, 4, "final"])
 def test_a_sigterm_mid_group_keeps_its_state_and_the_next_call_goes_on(swept, tmp_path, monkeypatch, at_chunk):
     """sweep.py's SIGTERM handler, reached while a group trains (the second group's second chunk
     of 4): the group stops after that chunk, keeps its state and records in cells/<cell>/partial/
     and the call raises Terminated; the next call goes on from that decision (no baseline
     evaluation, no chunk again) and writes the records the uncut sweep wrote; timing.json sums
-    both calls' parts of the cell. Reached in a group's last chunk (the first group's 4th), the
-    group finishes and writes its runs, then the call ends."""
+    both calls' parts of the cell. Reached in a group's last chunk (the first group's 4th) or in
+    its final evaluations, the group finishes and writes its runs, then the call ends."""
     import importlib.util
     import signal
 
@@ -188,6 +188,8 @@ def test_a_sigterm_mid_group_keeps_its_state_and_the_next_call_goes_on(swept, tm
 
     def counted_evaluate(self, ts, key, episodes, base=False):
         evaluations.append(base)
+        if at_chunk == "final" and episodes == cell.cfg.final_eval_episodes and not base and not sent:
+            sent.append(os.kill(os.getpid(), signal.SIGTERM))   # the first group's final evaluation
         return evaluate(self, ts, key, episodes, base)
 
     monkeypatch.setattr(sweep._Group, "chunk", chunk_then_sigterm)
@@ -203,7 +205,7 @@ def test_a_sigterm_mid_group_keeps_its_state_and_the_next_call_goes_on(swept, tm
     assert done == sorted(r.name for r in cell.runs[:2])   # the first group finished before the signal
     t = json.loads((tmp_path / "timing.json").read_text())
     assert t["calls"][0]["cut"] == "Terminated: SIGTERM" and cell.name in t["calls"][0]["cells"]
-    if at_chunk == 4:
+    if at_chunk in (4, "final"):
         assert not partial.exists() and "kept_at" not in t["calls"][0]["cells"][cell.name]
         chunks.clear(), evaluations.clear()
         with contextlib.redirect_stdout(io.StringIO()):

@@ -56,7 +56,8 @@ _stop = {"training": False, "asked": False}   # set by stop_at_next_chunk, read 
 
 def stop_at_next_chunk() -> bool:
     """For a SIGTERM handler: True if a group is training, which then stops after its chunk, keeps
-    its state in cells/<cell>/partial/ and raises Terminated; False if none is (or it was asked
+    its state in cells/<cell>/partial/ and raises Terminated (in its last chunk or final
+    evaluations it finishes and writes its runs first); False if none is (or it was asked
     already): the caller stops at once."""
     if not _stop["training"] or _stop["asked"]:
         return False
@@ -347,11 +348,14 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
         tick((now - before) * len(runs))
         return stop() or (_stop["asked"] and now < cfg.interactions)   # after the last chunk: finish the group
 
-    _stop["training"] = True
+    _stop["training"] = True   # to the end of the final evaluations: a SIGTERM there lets them finish
     try:
         ts, diverged, stopped = run_lib.train_loop(group, ts, cfg, program.spec.learns,
                                                    lambda i, record: records[i].append(record), after_chunk,
                                                    diverged=diverged)
+        if not stopped:
+            return _finish_group(batched, cell, runs, out, ts, keys, group, records, base, diverged, run_s,
+                                 t_start, kept, partial, tick, timed)
     finally:
         _stop["training"] = False
     if stopped:
@@ -368,6 +372,12 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
                       f"({memory.fmt(size_b)}) is kept in {partial}/ for the next call", file=sys.stderr, flush=True)
             raise Terminated("SIGTERM")
         return False
+
+
+def _finish_group(batched, cell, runs, out, ts, keys, group, records, base, diverged, run_s, t_start, kept,
+                  partial, tick, timed) -> bool:
+    """_run_group's end: the final evaluations (last and best-evaluated policy) and the runs' outputs."""
+    program, cfg = batched.program, cell.cfg
     decisions = int(distributed.fetch(ts.decisions)[0])
     final = group.evaluate(ts, keys["final"], cfg.final_eval_episodes, base=not program.spec.learns)
     selected = [None] * len(runs)
@@ -389,7 +399,7 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
             shutil.rmtree(partial, ignore_errors=True)
     if timed is not None:
         timed["groups_done"] = timed.get("groups_done", 0) + 1
-    if _stop["asked"]:   # a SIGTERM in the group's last chunk: its runs are written, the call ends
+    if _stop["asked"]:   # a SIGTERM in the last chunk or the final evaluations: the runs are written
         raise Terminated("SIGTERM")
     if not program.spec.learns:
         tick(len(runs))
