@@ -319,7 +319,8 @@ def _run_group(batched: _Batched, cell: sweep_spec.Cell, runs: list[sweep_spec.R
     outputs; False if `stop()` ended it early (nothing written but, where a SIGTERM asked for it
     (stop_at_next_chunk), the group's state in cells/<cell>/partial/, which the next call resumes;
     timed then gets "kept_at": decisions; one that resumes, "continued_from"; one that finishes,
-    "groups_done" + 1). A SIGTERM in its last chunk: the runs are written, then Terminated."""
+    "groups_done" + 1). A SIGTERM in its last chunk or final evaluations: the runs are written,
+    then Terminated."""
     program, cfg = batched.program, cell.cfg
     t_start = time.perf_counter()
     padded = runs + [runs[-1]] * (size - len(runs))
